@@ -1,0 +1,74 @@
+//! `mesa`: area matching from the command line. Exit codes: 0 ok, 2 bad input or usage, 1 internal.
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+mod cmd_graph;
+mod cmd_masks;
+mod cmd_segment;
+mod exit;
+
+pub use exit::Internal;
+
+/// MESA area matching (Rust).
+#[derive(Parser, Debug)]
+#[command(name = "mesa", version, about)]
+struct Cli {
+    /// More logging (-v: info with stage timings, -vv: debug).
+    #[arg(short, long, action = clap::ArgAction::Count, global = true)]
+    verbose: u8,
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Load a mask file (any supported format), validate it and print a summary.
+    Masks(cmd_masks::Args),
+    /// Segment an image with the built-in multi-scale segmenter; writes COCO RLE JSON.
+    Segment(cmd_segment::Args),
+    /// Build the Area Graph of one image.
+    Graph(cmd_graph::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() {
+                ExitCode::from(2)
+            } else {
+                ExitCode::SUCCESS
+            };
+        }
+    };
+    init_tracing(cli.verbose);
+    let result = match cli.command {
+        Command::Masks(a) => cmd_masks::run(a),
+        Command::Segment(a) => cmd_segment::run(a),
+        Command::Graph(a) => cmd_graph::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(exit::code_for(&e))
+        }
+    }
+}
+
+fn init_tracing(verbose: u8) {
+    let default = match verbose {
+        0 => "warn",
+        1 => "info",
+        _ => "debug",
+    };
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}

@@ -1,0 +1,34 @@
+//! Where things live in the checkout.
+
+use std::path::PathBuf;
+
+/// The workspace root (the parent of `xtask/`).
+pub fn root() -> PathBuf {
+    let here = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    here.parent().map(|p| p.to_path_buf()).unwrap_or(here)
+}
+
+/// The project-local Python venv.
+pub fn venv() -> PathBuf {
+    root().join(".venv")
+}
+
+/// The venv's python interpreter.
+pub fn venv_python() -> PathBuf {
+    venv().join("bin").join("python")
+}
+
+/// Folder for generated, git-ignored state (`.mesa/`).
+pub fn state_dir() -> PathBuf {
+    root().join(".mesa")
+}
+
+/// The libtorch symlink `LIBTORCH` points at (see `.cargo/config.toml`).
+pub fn libtorch_link() -> PathBuf {
+    state_dir().join("libtorch")
+}
+
+/// Git-ignored folder for converted weights.
+pub fn weights_dir() -> PathBuf {
+    root().join("weights")
+}
