@@ -4,8 +4,12 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+#[cfg(feature = "torch")]
+mod cmd_features;
 mod cmd_graph;
 mod cmd_masks;
+#[cfg(feature = "torch")]
+mod cmd_points;
 mod cmd_segment;
 mod exit;
 
@@ -30,6 +34,12 @@ enum Command {
     Segment(cmd_segment::Args),
     /// Build the Area Graph of one image.
     Graph(cmd_graph::Args),
+    /// XFeat keypoints and descriptors of one image.
+    #[cfg(feature = "torch")]
+    Features(cmd_features::Args),
+    /// Full-image XFeat point matching (the plain-XFeat baseline).
+    #[cfg(feature = "torch")]
+    Points(cmd_points::Args),
 }
 
 fn main() -> ExitCode {
@@ -49,6 +59,10 @@ fn main() -> ExitCode {
         Command::Masks(a) => cmd_masks::run(a),
         Command::Segment(a) => cmd_segment::run(a),
         Command::Graph(a) => cmd_graph::run(a),
+        #[cfg(feature = "torch")]
+        Command::Features(a) => cmd_features::run(a),
+        #[cfg(feature = "torch")]
+        Command::Points(a) => cmd_points::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
