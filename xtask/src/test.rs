@@ -1,10 +1,72 @@
-//! `cargo xtask test` (being written).
+//! `cargo xtask test`: setup if needed, then fmt check, clippy and the workspace tests.
+
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+
+use crate::{paths, setup};
 
 /// Arguments of `cargo xtask test`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Skip fmt and clippy (tests only).
+    #[arg(long)]
+    pub no_lint: bool,
+    /// Extra arguments passed to `cargo test` (after `--workspace`).
+    #[arg(last = true)]
+    pub cargo_args: Vec<String>,
+}
 
-/// Runs test.
-pub fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("not yet")
+/// Runs the checks in order, stopping at the first failure.
+pub fn run(args: Args) -> Result<u8> {
+    let t0 = Instant::now();
+    if setup::is_complete() {
+        println!("test: setup already complete");
+    } else {
+        println!("test: running setup first");
+        setup::ensure(&setup::Args::default())?;
+    }
+    match std::env::var_os("MESA_DATA_DIR") {
+        Some(d) => println!("test: MESA_DATA_DIR={}", d.to_string_lossy()),
+        None => println!("test: MESA_DATA_DIR unset: tests on real data will be skipped"),
+    }
+    if !args.no_lint {
+        cargo(&["fmt", "--all", "--", "--check"], "cargo fmt --check")?;
+        cargo(
+            &[
+                "clippy",
+                "--workspace",
+                "--all-targets",
+                "--",
+                "-D",
+                "warnings",
+            ],
+            "cargo clippy",
+        )?;
+    }
+    let mut test_args = vec!["test", "--workspace"];
+    test_args.extend(args.cargo_args.iter().map(String::as_str));
+    cargo(&test_args, "cargo test")?;
+    println!(
+        "test: all checks passed in {:.0} s",
+        t0.elapsed().as_secs_f64()
+    );
+    Ok(0)
+}
+
+fn cargo(args: &[&str], what: &str) -> Result<()> {
+    println!("test: {what}");
+    let t = Instant::now();
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    let status = Command::new(cargo)
+        .args(args)
+        .current_dir(paths::root())
+        .status()
+        .with_context(|| format!("cannot start {what}"))?;
+    if !status.success() {
+        bail!("{what} failed ({status})");
+    }
+    println!("test: {what} ok in {:.0} s", t.elapsed().as_secs_f64());
+    Ok(())
 }
