@@ -9,7 +9,7 @@
 //! group first, each group as the character `48 + c` where bit `0x20` of `c` says "more groups
 //! follow" and bit `0x10` of the last group is the sign.
 
-use mesa_core::{Mask, Size};
+use mesa_core::{Mask, PixelBox, Size};
 
 /// Why an RLE could not be decoded.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -191,31 +191,63 @@ impl Rle {
     }
 
     /// Decodes to a [`Mask`] over a `width × height` frame. Fails when the counts do not sum
-    /// to `h·w`.
+    /// to `h·w`. Works inside the mask's box (memory is the box area, not the frame area).
     pub fn decode(&self) -> Result<Mask, RleError> {
         self.check_sum()?;
         let frame = Size::new(self.width, self.height);
-        let h = self.height as usize;
-        let w = self.width as usize;
-        if self.area() == 0 {
+        let h = self.height as u64;
+        if h == 0 || self.area() == 0 {
             return Ok(Mask::empty(frame));
         }
-        let mut full = vec![false; frame.area()];
-        let mut pos = 0usize;
+        // Pass 1: the box of the set pixels.
+        let (mut x0, mut y0, mut x1, mut y1) = (u64::MAX, u64::MAX, 0u64, 0u64);
+        let mut pos = 0u64;
         for (i, &c) in self.counts.iter().enumerate() {
-            let c = c as usize;
-            if i % 2 == 1 {
-                for p in pos..pos + c {
-                    // Column-major index p → (x, y).
-                    let (x, y) = (p / h, p % h);
-                    full[y * w + x] = true;
+            let c = c as u64;
+            if i % 2 == 1 && c > 0 {
+                let (first, last) = (pos, pos + c - 1);
+                let (fx, fy, lx, ly) = (first / h, first % h, last / h, last % h);
+                x0 = x0.min(fx);
+                x1 = x1.max(lx + 1);
+                if fx == lx {
+                    y0 = y0.min(fy);
+                    y1 = y1.max(ly + 1);
+                } else {
+                    // The run wraps from the bottom of one column to the top of the next.
+                    y0 = 0;
+                    y1 = h;
                 }
             }
             pos += c;
         }
-        // The buffer length is `frame.area()` by construction.
-        Mask::from_full(frame, &full).map_err(|_| RleError::SumMismatch {
-            sum: pos as u64,
+        let bbox = PixelBox {
+            x0: x0 as u32,
+            y0: y0 as u32,
+            x1: x1 as u32,
+            y1: y1 as u32,
+        };
+        let bw = bbox.width() as u64;
+        let mut bits = vec![false; (bw * bbox.height() as u64) as usize];
+        // Pass 2: fill, one column segment at a time.
+        let mut pos = 0u64;
+        for (i, &c) in self.counts.iter().enumerate() {
+            let c = c as u64;
+            if i % 2 == 1 {
+                let mut p = pos;
+                let end = pos + c;
+                while p < end {
+                    let (x, y) = (p / h, p % h);
+                    let seg_end = end.min((x + 1) * h);
+                    for yy in y..y + (seg_end - p) {
+                        bits[((yy - y0) * bw + (x - x0)) as usize] = true;
+                    }
+                    p = seg_end;
+                }
+            }
+            pos += c;
+        }
+        Mask::from_box_bits(frame, bbox, bits).map_err(|_| RleError::SumMismatch {
+            sum: pos,
             expected: frame.area() as u64,
             height: self.height,
             width: self.width,
@@ -306,7 +338,6 @@ pub fn decode_counts_string(s: &str, max_count: u64) -> Result<Vec<u32>, RleErro
 #[cfg(test)]
 mod tests {
     use super::*;
-    use mesa_core::PixelBox;
     use proptest::prelude::*;
 
     fn mask_from_rows(rows: &[&str]) -> Mask {

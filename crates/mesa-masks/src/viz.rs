@@ -1,0 +1,168 @@
+//! Overlay drawing: every mask in a distinct colour, blended over the image, boundaries drawn.
+
+use mesa_core::{Masks, RgbImage, Size};
+
+/// A distinct colour for mask number `i` (golden-angle hues, alternating brightness).
+pub fn mask_colour(i: usize) -> [u8; 3] {
+    let hue = (i as f64 * 137.507_764) % 360.0;
+    let (s, v) = if i % 2 == 0 {
+        (0.85, 1.0)
+    } else {
+        (0.65, 0.85)
+    };
+    hsv_to_rgb(hue, s, v)
+}
+
+fn hsv_to_rgb(h: f64, s: f64, v: f64) -> [u8; 3] {
+    let c = v * s;
+    let hp = h / 60.0;
+    let x = c * (1.0 - (hp % 2.0 - 1.0).abs());
+    let (r, g, b) = match hp as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = v - c;
+    let to = |u: f64| ((u + m) * 255.0).round().clamp(0.0, 255.0) as u8;
+    [to(r), to(g), to(b)]
+}
+
+/// Resizes an RGB image (bilinear, `image`'s Triangle filter).
+pub fn resize_rgb(image: &RgbImage, to: Size) -> RgbImage {
+    if image.size() == to {
+        return image.clone();
+    }
+    let buf = image::RgbImage::from_raw(image.width(), image.height(), image.as_raw().to_vec());
+    match buf {
+        Some(buf) => {
+            let r = image::imageops::resize(
+                &buf,
+                to.width,
+                to.height,
+                image::imageops::FilterType::Triangle,
+            );
+            RgbImage::from_raw(to.width, to.height, r.into_raw())
+                .unwrap_or_else(|_| RgbImage::black(to.width, to.height))
+        }
+        None => RgbImage::black(to.width, to.height),
+    }
+}
+
+/// Draws `masks` over `image` (resized to the masks' frame when its size differs; black when
+/// `None`). Larger masks are drawn first so that smaller ones stay visible on top; each mask's
+/// colour is blended at 50% and its boundary (pixels with a 4-neighbour outside) drawn solid.
+pub fn overlay(image: Option<&RgbImage>, masks: &Masks) -> RgbImage {
+    let frame = masks.frame;
+    let (w, h) = (frame.width as usize, frame.height as usize);
+    let mut out = match image {
+        Some(img) => resize_rgb(img, frame),
+        None => RgbImage::black(frame.width, frame.height),
+    };
+    let mut order: Vec<usize> = (0..masks.len()).collect();
+    order.sort_by_key(|&i| std::cmp::Reverse(masks.entries[i].mask.pixel_count()));
+    let mut top = vec![usize::MAX; w * h];
+    let mut boundary = vec![usize::MAX; w * h];
+    for &i in &order {
+        let m = &masks.entries[i].mask;
+        let b = m.bbox();
+        for y in b.y0..b.y1 {
+            for x in b.x0..b.x1 {
+                if !m.get(x, y) {
+                    continue;
+                }
+                let p = y as usize * w + x as usize;
+                top[p] = i;
+                let edge = x == 0
+                    || y == 0
+                    || x + 1 == frame.width
+                    || y + 1 == frame.height
+                    || !m.get(x - 1, y)
+                    || !m.get(x + 1, y)
+                    || !m.get(x, y - 1)
+                    || !m.get(x, y + 1);
+                if edge {
+                    boundary[p] = i;
+                }
+            }
+        }
+    }
+    let data = out.as_raw_mut();
+    for p in 0..w * h {
+        let px = &mut data[3 * p..3 * p + 3];
+        if boundary[p] != usize::MAX {
+            px.copy_from_slice(&mask_colour(boundary[p]));
+        } else if top[p] != usize::MAX {
+            let c = mask_colour(top[p]);
+            for k in 0..3 {
+                px[k] = ((px[k] as u16 + c[k] as u16) / 2) as u8;
+            }
+        }
+    }
+    out
+}
+
+/// Writes an RGB image as PNG.
+pub fn save_png(path: &std::path::Path, image: &RgbImage) -> Result<(), crate::MaskError> {
+    let buf = image::RgbImage::from_raw(image.width(), image.height(), image.as_raw().to_vec())
+        .ok_or_else(|| crate::MaskError::corrupt(path, "PNG", "image buffer of the wrong size"))?;
+    buf.save_with_format(path, image::ImageFormat::Png)
+        .map_err(|e| match e {
+            image::ImageError::IoError(io) => crate::MaskError::io(path, io),
+            other => crate::MaskError::io(path, std::io::Error::other(other.to_string())),
+        })
+}
+
+/// Reads an image file (PNG or JPEG) as RGB8; errors name the file.
+pub fn load_rgb(path: &std::path::Path) -> Result<RgbImage, crate::MaskError> {
+    let bytes = std::fs::read(path).map_err(|e| crate::MaskError::io(path, e))?;
+    if bytes.is_empty() {
+        return Err(crate::MaskError::EmptyFile {
+            path: path.to_path_buf(),
+        });
+    }
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| crate::MaskError::corrupt(path, "image", format!("cannot decode: {e}")))?
+        .into_rgb8();
+    let (w, h) = img.dimensions();
+    RgbImage::from_raw(w, h, img.into_raw())
+        .map_err(|e| crate::MaskError::corrupt(path, "image", e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mesa_core::{Mask, PixelBox};
+
+    #[test]
+    fn overlay_colours_masks_and_boundaries() {
+        let frame = Size::new(20, 10);
+        let mut masks = Masks::new(frame);
+        let bx = PixelBox {
+            x0: 2,
+            y0: 2,
+            x1: 8,
+            y1: 8,
+        };
+        masks.push(Mask::from_fn(frame, bx, |_, _| true), None, None);
+        let out = overlay(None, &masks);
+        assert_eq!(out.size(), frame);
+        // Boundary solid, interior blended at half, outside black.
+        assert_eq!(out.get(2, 2), Some(mask_colour(0)));
+        let c = mask_colour(0);
+        assert_eq!(out.get(4, 4), Some([c[0] / 2, c[1] / 2, c[2] / 2]));
+        assert_eq!(out.get(15, 5), Some([0, 0, 0]));
+    }
+
+    #[test]
+    fn colours_are_distinct() {
+        let cs: Vec<_> = (0..32).map(mask_colour).collect();
+        for i in 0..cs.len() {
+            for j in i + 1..cs.len() {
+                assert_ne!(cs[i], cs[j], "{i} {j}");
+            }
+        }
+    }
+}
