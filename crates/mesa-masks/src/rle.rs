@@ -278,7 +278,8 @@ impl Rle {
 
     /// Parses a compressed counts string (pycocotools' `rleFrString`) and validates the sum.
     pub fn from_compressed_str(height: u32, width: u32, s: &str) -> Result<Self, RleError> {
-        let counts = decode_counts_string(s, height as u64 * width as u64)?;
+        // Counts are bounded by u32 here; a count above h·w shows up as a sum mismatch.
+        let counts = decode_counts_string(s, u32::MAX as u64)?;
         Self::from_counts(height, width, counts)
     }
 }
