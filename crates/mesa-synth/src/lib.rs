@@ -1,1 +1,35 @@
-//! Placeholder: filled by its issue.
+//! Synthetic piecewise-planar indoor scenes with exact ground truth (design §11).
+//!
+//! A small ray caster renders a textured room (floor, ceiling, four walls) holding boxes,
+//! slabs and panels from two pinhole cameras, giving per pixel the colour, the depth along the
+//! optical axis and the id of the surface hit; from those come exact instance masks (a SAM
+//! stand-in), and [`gt`] warps pixels and boxes between the views (design §10).
+//!
+//! * [`math`]: vectors, rigid transforms (`b_from_a`), [`Intrinsics`] (OpenCV-like axes:
+//!   +z forward, x right, y down; mesa-core pixel-corner image frame).
+//! * [`scene`]: the scene model and its id scheme; [`texture`]: procedural textures.
+//! * [`render`]: [`render_view`]; [`generate`]: [`generate_pair`] from a seed.
+//! * [`gt`]: ground-truth warps; [`masks`]: masks from id maps; [`io`]: the output folder;
+//!   [`viz`]: side-by-side quick looks.
+#![warn(missing_docs)]
+#![forbid(unsafe_code)]
+
+pub mod error;
+pub mod generate;
+pub mod gt;
+pub mod io;
+pub mod masks;
+pub mod math;
+pub mod photos;
+pub mod render;
+pub mod scene;
+pub mod texture;
+pub mod viz;
+
+pub use error::SynthError;
+pub use generate::{generate_pair, PairParams, SyntheticPair, Viewpoint, ViewpointRanges};
+pub use math::{Intrinsics, Mat3, RigidTransform, Vec3};
+pub use mesa_core::Size;
+pub use render::{render_view, Camera, DepthMap, IdMap, Lighting, RenderMode, RenderedView};
+pub use scene::Scene;
+pub use texture::{PhotoSet, Texture};
