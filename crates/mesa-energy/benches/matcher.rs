@@ -1,1 +1,58 @@
-fn main() {}
+//! Design §7 target: everything but similarity-network time ≤ 5 ms per image pair (~80 nodes
+//! per graph). The similarity is a box-overlap score (a few ns per pair), so the figure is the
+//! matcher's own cost: matrix bookkeeping, ABN, all AMRF cuts, energies, fusion.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use mesa_core::Affine2;
+use mesa_energy::fixtures::{graph, hierarchy, second_view};
+use mesa_energy::{BoxOverlapSimilarity, GraphMatcher, HashSimilarity, MatcherConfig};
+
+fn bench(c: &mut Criterion) {
+    let warp = Affine2::new(0.97, 0.97, 12.0, 8.0);
+    let b0 = hierarchy(7, 3, 16);
+    let b1 = second_view(&b0, warp, 4.0, 8);
+    let (g0, g1) = (graph(&b0), graph(&b1));
+    let matcher = GraphMatcher::new(MatcherConfig::indoor()).unwrap();
+    let out = matcher
+        .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+        .unwrap();
+    let s = &out.stats;
+    println!(
+        "graphs: {} + {} nodes, sources {} + {}, computed {} pruned {} of {}, matches {} \
+         (forward {}, backward {}); one run: similarity {:.3} ms, cuts {:.3} ms, refinement {:.3} ms",
+        s.nodes0, s.nodes1, s.sources0, s.sources1, s.computed, s.pruned, s.matrix_size,
+        out.matches.len(), s.forward_matches, s.backward_matches,
+        s.timings_ms.similarity, s.timings_ms.cuts, s.timings_ms.refinement
+    );
+    let mut group = c.benchmark_group("match_graphs_80_nodes");
+    group.bench_function("box_overlap", |b| {
+        b.iter(|| {
+            matcher
+                .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+                .unwrap()
+        })
+    });
+    group.bench_function("random_hash", |b| {
+        b.iter(|| {
+            matcher
+                .match_graphs(&g0, &g1, &mut HashSimilarity::new(3))
+                .unwrap()
+        })
+    });
+    let no_abn = GraphMatcher::new(MatcherConfig {
+        no_abn: true,
+        ..MatcherConfig::indoor()
+    })
+    .unwrap();
+    group.bench_function("box_overlap_no_abn", |b| {
+        b.iter(|| {
+            no_abn
+                .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+                .unwrap()
+        })
+    });
+    group.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

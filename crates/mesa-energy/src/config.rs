@@ -195,11 +195,36 @@ impl MatcherConfig {
         }
         let unit = "must be a finite number in [0, 1]";
         let in_unit = |v: f32| (0.0..=1.0).contains(&v);
-        check("lambda", self.lambda, self.lambda >= 0.0, "must be finite and >= 0")?;
-        check("abn_threshold", self.abn_threshold, in_unit(self.abn_threshold), unit)?;
-        check("max_energy", self.max_energy, in_unit(self.max_energy), unit)?;
-        check("energy_range", self.energy_range, in_unit(self.energy_range), unit)?;
-        check("mutual_iou", self.mutual_iou, in_unit(self.mutual_iou), unit)?;
+        check(
+            "lambda",
+            self.lambda,
+            self.lambda >= 0.0,
+            "must be finite and >= 0",
+        )?;
+        check(
+            "abn_threshold",
+            self.abn_threshold,
+            in_unit(self.abn_threshold),
+            unit,
+        )?;
+        check(
+            "max_energy",
+            self.max_energy,
+            in_unit(self.max_energy),
+            unit,
+        )?;
+        check(
+            "energy_range",
+            self.energy_range,
+            in_unit(self.energy_range),
+            unit,
+        )?;
+        check(
+            "mutual_iou",
+            self.mutual_iou,
+            in_unit(self.mutual_iou),
+            unit,
+        )?;
         let w = &self.weights;
         for (field, v) in [
             ("weights.self", w.self_term),
@@ -253,7 +278,8 @@ mod tests {
         let c = MatcherConfig::outdoor();
         let text = serde_json::to_string(&c).unwrap();
         assert_eq!(MatcherConfig::from_json_str(&text).unwrap(), c);
-        let partial = MatcherConfig::from_json_str(r#"{"max_energy": 0.2, "union": true}"#).unwrap();
+        let partial =
+            MatcherConfig::from_json_str(r#"{"max_energy": 0.2, "union": true}"#).unwrap();
         assert_eq!(partial.max_energy, 0.2);
         assert!(partial.union);
         assert_eq!(partial.lambda, 0.1);
@@ -263,7 +289,10 @@ mod tests {
     fn bad_values_are_named() {
         let err = MatcherConfig::from_json_str(r#"{"abn_threshold": 1.5}"#).unwrap_err();
         assert!(err.to_string().contains("abn_threshold"), "{err}");
-        let err = MatcherConfig::from_json_str(r#"{"weights": {"self": 0, "parent": 2, "children": 2, "neighbour": 2}}"#).unwrap_err();
+        let err = MatcherConfig::from_json_str(
+            r#"{"weights": {"self": 0, "parent": 2, "children": 2, "neighbour": 2}}"#,
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("weights.self"), "{err}");
         let err = MatcherConfig::from_json_str(r#"{"lamda": 0.1}"#).unwrap_err();
         assert!(err.to_string().contains("lamda"), "{err}");

@@ -69,13 +69,13 @@ pub struct Refined {
 /// Picks `h* = argmin E` (ties: the first), rejects it when `E(h*) > max_energy`, and fuses the
 /// candidates with `E − E(h*) ≤ energy_range` (`h*` counted once) with weights `1 − E`.
 pub fn refine(candidates: &[Candidate], max_energy: f32, energy_range: f32) -> Option<Refined> {
-    let (best, best_c) = candidates
-        .iter()
-        .enumerate()
-        .fold(None::<(usize, &Candidate)>, |acc, (i, c)| match acc {
+    let (best, best_c) = candidates.iter().enumerate().fold(
+        None::<(usize, &Candidate)>,
+        |acc, (i, c)| match acc {
             Some((_, b)) if b.energy <= c.energy => acc,
             _ => Some((i, c)),
-        })?;
+        },
+    )?;
     if best_c.energy > max_energy || !best_c.energy.is_finite() {
         return None;
     }

@@ -20,6 +20,7 @@ pub mod config;
 pub mod directions;
 pub mod energy;
 pub mod error;
+pub mod fixtures;
 pub mod matcher;
 mod matrix;
 pub mod output;

@@ -94,7 +94,10 @@ impl GraphMatcher {
         } else if non_root(&g1) == 0 {
             Some("image 1 has no areas".to_string())
         } else if sources0.is_empty() && sources1.is_empty() {
-            Some(format!("neither image has areas at source level {}", cfg.source_level))
+            Some(format!(
+                "neither image has areas at source level {}",
+                cfg.source_level
+            ))
         } else {
             None
         };
@@ -132,7 +135,10 @@ impl GraphMatcher {
             let keep1 = |j: u32| !cfg.dense_csd || !g1.is_root[j as usize];
             let keep0 = |i: u32| !cfg.dense_csd || !g0.is_root[i as usize];
             if cfg.fill == SimilarityFill::Full {
-                matrix.resolve((0..n0).flat_map(|i| (0..n1).map(move |j| (i, j))), similarity)?;
+                matrix.resolve(
+                    (0..n0).flat_map(|i| (0..n1).map(move |j| (i, j))),
+                    similarity,
+                )?;
             } else {
                 let rows = sources0
                     .iter()
@@ -160,9 +166,7 @@ impl GraphMatcher {
             let mut cut = |dir: Direction, sources: &[u32]| -> Result<Vec<Vec<u32>>, EnergyError> {
                 sources
                     .iter()
-                    .map(|&s| {
-                        amrf_candidates(dir, s, &matrix, cfg.lambda, &mut mrf, &mut labels)
-                    })
+                    .map(|&s| amrf_candidates(dir, s, &matrix, cfg.lambda, &mut mrf, &mut labels))
                     .collect()
             };
             let cands0 = cut(forward, &sources0)?;
@@ -175,9 +179,10 @@ impl GraphMatcher {
                 let _s = tracing::info_span!("similarity_context").entered();
                 let start = Instant::now();
                 let mut demand = Vec::new();
-                for (dir, sources, cands) in
-                    [(forward, &sources0, &cands0), (backward, &sources1, &cands1)]
-                {
+                for (dir, sources, cands) in [
+                    (forward, &sources0, &cands0),
+                    (backward, &sources1, &cands1),
+                ] {
                     for (&s, hs) in sources.iter().zip(cands) {
                         for &h in hs {
                             for rel in [Relation::Parents, Relation::Children, Relation::Neighbours]
@@ -224,11 +229,13 @@ impl GraphMatcher {
         stats.backward_matches = backward_matches.len();
         stats.timings_ms = timings;
         if matches.is_empty() {
-            stats.reason = Some(if forward_matches.is_empty() && backward_matches.is_empty() {
-                "no source area has a candidate below the energy threshold".to_string()
-            } else {
-                "no match was found in both directions".to_string()
-            });
+            stats.reason = Some(
+                if forward_matches.is_empty() && backward_matches.is_empty() {
+                    "no source area has a candidate below the energy threshold".to_string()
+                } else {
+                    "no match was found in both directions".to_string()
+                },
+            );
         }
         Ok(AreaMatches {
             matches,
@@ -333,9 +340,30 @@ fn refine_direction(
                 } else {
                     EnergyTerms {
                         self_term: 1.0 - sim,
-                        parent: context_term(dir, matrix, s, h, Relation::Parents, cfg.root_in_energy),
-                        children: context_term(dir, matrix, s, h, Relation::Children, cfg.root_in_energy),
-                        neighbour: context_term(dir, matrix, s, h, Relation::Neighbours, cfg.root_in_energy),
+                        parent: context_term(
+                            dir,
+                            matrix,
+                            s,
+                            h,
+                            Relation::Parents,
+                            cfg.root_in_energy,
+                        ),
+                        children: context_term(
+                            dir,
+                            matrix,
+                            s,
+                            h,
+                            Relation::Children,
+                            cfg.root_in_energy,
+                        ),
+                        neighbour: context_term(
+                            dir,
+                            matrix,
+                            s,
+                            h,
+                            Relation::Neighbours,
+                            cfg.root_in_energy,
+                        ),
                     }
                     .global(&cfg.weights)
                 };
@@ -358,7 +386,11 @@ fn refine_direction(
                 box_target: r.fused_box,
                 energy: r.energy,
                 similarity: scored[r.best].1,
-                fused: r.fused.iter().map(|&k| dir.dst.ids[cands[k].node]).collect(),
+                fused: r
+                    .fused
+                    .iter()
+                    .map(|&k| dir.dst.ids[cands[k].node])
+                    .collect(),
             });
         }
     }

@@ -184,11 +184,7 @@ impl<'g> SimilarityMatrix<'g> {
             if scores.len() != batch.len() {
                 return Err(EnergyError::Similarity {
                     backend: similarity.name().to_string(),
-                    message: format!(
-                        "returned {} scores for {} pairs",
-                        scores.len(),
-                        batch.len()
-                    ),
+                    message: format!("returned {} scores for {} pairs", scores.len(), batch.len()),
                 });
             }
             for (&(k, l), &s) in batch.iter().zip(&scores) {
@@ -219,7 +215,8 @@ impl<'g> SimilarityMatrix<'g> {
         if pk.is_empty() || pl.is_empty() {
             return false;
         }
-        let below = |p: u32, q: u32| self.values[p as usize * self.n1 + q as usize] < self.abn.threshold;
+        let below =
+            |p: u32, q: u32| self.values[p as usize * self.n1 + q as usize] < self.abn.threshold;
         match self.abn.rule {
             AbnRule::AllParents => pk.iter().all(|&p| pl.iter().all(|&q| below(p, q))),
             AbnRule::AnyParent => pk.iter().any(|&p| pl.iter().any(|&q| below(p, q))),
@@ -268,7 +265,12 @@ mod tests {
     }
 
     /// Reference fill: every pair, plain loops over rank sums from the top, no laziness.
-    fn reference_fill(g0: &GraphSnapshot, g1: &GraphSnapshot, sim: &HashSimilarity, rule: AbnRule) -> Vec<Option<f32>> {
+    fn reference_fill(
+        g0: &GraphSnapshot,
+        g1: &GraphSnapshot,
+        sim: &HashSimilarity,
+        rule: AbnRule,
+    ) -> Vec<Option<f32>> {
         let n1 = g1.len();
         let mut m: Vec<Option<f32>> = vec![None; g0.len() * n1];
         let max_sum = 2 * 255usize;
@@ -302,11 +304,25 @@ mod tests {
 
     #[test]
     fn full_fill_covers_the_matrix_against_an_adversary() {
-        let g0 = graph(&[(0., 0., 100., 100.), (50., 50., 300., 200.), (0., 0., 400., 300.), (300., 200., 120., 120.), (20., 20., 90., 90.)]);
-        let g1 = graph(&[(10., 0., 100., 100.), (60., 50., 300., 200.), (300., 150., 300., 300.), (0., 0., 120., 90.)]);
+        let g0 = graph(&[
+            (0., 0., 100., 100.),
+            (50., 50., 300., 200.),
+            (0., 0., 400., 300.),
+            (300., 200., 120., 120.),
+            (20., 20., 90., 90.),
+        ]);
+        let g1 = graph(&[
+            (10., 0., 100., 100.),
+            (60., 50., 300., 200.),
+            (300., 150., 300., 300.),
+            (0., 0., 120., 90.),
+        ]);
         for rule in [AbnRule::AllParents, AbnRule::AnyParent] {
             for power in [1.0, 8.0] {
-                let mut sim = HashSimilarity { power, ..HashSimilarity::new(11) };
+                let mut sim = HashSimilarity {
+                    power,
+                    ..HashSimilarity::new(11)
+                };
                 let mut m = SimilarityMatrix::new(&g0, &g1, abn(rule));
                 m.resolve(all_pairs(&g0, &g1), &mut sim).unwrap();
                 let c = m.counts();
@@ -314,8 +330,16 @@ mod tests {
                 assert!(c.batches <= 2 * 4 + 1);
             }
         }
-        let mut m = SimilarityMatrix::new(&g0, &g1, Abn { enabled: false, ..abn(AbnRule::AllParents) });
-        m.resolve(all_pairs(&g0, &g1), &mut HashSimilarity::new(1)).unwrap();
+        let mut m = SimilarityMatrix::new(
+            &g0,
+            &g1,
+            Abn {
+                enabled: false,
+                ..abn(AbnRule::AllParents)
+            },
+        );
+        m.resolve(all_pairs(&g0, &g1), &mut HashSimilarity::new(1))
+            .unwrap();
         assert_eq!((m.counts().computed, m.counts().pruned), (m.size(), 0));
     }
 
@@ -327,10 +351,24 @@ mod tests {
         assert_eq!(g0.rank, vec![0, 1, 2]);
         struct Fixed;
         impl AreaSimilarity for Fixed {
-            fn name(&self) -> &str { "fixed" }
-            fn score(&mut self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Result<Vec<f32>, mesa_core::CoreError> {
+            fn name(&self) -> &str {
+                "fixed"
+            }
+            fn score(
+                &mut self,
+                pairs: &[(AreaImageRef, AreaImageRef)],
+            ) -> Result<Vec<f32>, mesa_core::CoreError> {
                 // Roots similar; the level-1 pair dissimilar; everything else 1.
-                Ok(pairs.iter().map(|(a, b)| if a.node == 1 && b.node == 1 { 0.01 } else { 1.0 }).collect())
+                Ok(pairs
+                    .iter()
+                    .map(|(a, b)| {
+                        if a.node == 1 && b.node == 1 {
+                            0.01
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect())
             }
         }
         let mut m = SimilarityMatrix::new(&g0, &g1, abn(AbnRule::AllParents));
@@ -339,15 +377,23 @@ mod tests {
         assert!(m.is_pruned(0, 0));
         assert_eq!(m.get(1, 1), 0.01);
         assert!(m.is_resolved(2, 2) && !m.is_resolved(0, 1));
-        assert_eq!((m.counts().computed, m.counts().pruned, m.counts().batches), (2, 1, 2));
+        assert_eq!(
+            (m.counts().computed, m.counts().pruned, m.counts().batches),
+            (2, 1, 2)
+        );
     }
 
     #[test]
     fn bad_backend_output_is_an_error() {
         struct Short;
         impl AreaSimilarity for Short {
-            fn name(&self) -> &str { "short" }
-            fn score(&mut self, _: &[(AreaImageRef, AreaImageRef)]) -> Result<Vec<f32>, mesa_core::CoreError> {
+            fn name(&self) -> &str {
+                "short"
+            }
+            fn score(
+                &mut self,
+                _: &[(AreaImageRef, AreaImageRef)],
+            ) -> Result<Vec<f32>, mesa_core::CoreError> {
                 Ok(vec![f32::NAN])
             }
         }

@@ -119,7 +119,10 @@ mod tests {
         assert!(v.iter().all(|x| (0.0..1.0).contains(x)));
         let mean = v.iter().sum::<f32>() / v.len() as f32;
         assert!((mean - 0.5).abs() < 0.05, "{mean}");
-        assert_eq!(h.score_nodes(5, 9), HashSimilarity::new(3).score_nodes(5, 9));
+        assert_eq!(
+            h.score_nodes(5, 9),
+            HashSimilarity::new(3).score_nodes(5, 9)
+        );
         assert_ne!(h.score_nodes(5, 9), h.score_nodes(9, 5));
     }
 }

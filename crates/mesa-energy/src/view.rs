@@ -36,6 +36,43 @@ pub trait AreaGraphView {
     fn box_in_graph(&self, id: usize) -> BoxF;
     /// All edges `(from, to, kind)`; inclusion edges point from child to parent.
     fn relations(&self) -> Vec<(usize, usize, RelationKind)>;
+    /// The highest area level the graph's builder can make (the root ranks one above). `None`:
+    /// the highest level present.
+    fn top_level(&self) -> Option<u8> {
+        None
+    }
+}
+
+impl AreaGraphView for mesa_area_graph::AreaGraph {
+    fn node_ids(&self) -> Vec<usize> {
+        self.node_indices().iter().map(|n| n.index()).collect()
+    }
+    fn level(&self, id: usize) -> NodeLevel {
+        match mesa_area_graph::AreaGraph::level(self, mesa_area_graph::NodeIndex::new(id)) {
+            mesa_area_graph::NodeLevel::Area(l) => NodeLevel::Level(l),
+            mesa_area_graph::NodeLevel::Root => NodeLevel::Root,
+        }
+    }
+    fn box_in_graph(&self, id: usize) -> BoxF {
+        self.node(mesa_area_graph::NodeIndex::new(id)).box_in_graph
+    }
+    fn relations(&self) -> Vec<(usize, usize, RelationKind)> {
+        use petgraph::visit::{EdgeRef, IntoEdgeReferences};
+        self.graph()
+            .edge_references()
+            .map(|e| {
+                let kind = match e.weight() {
+                    mesa_area_graph::Relation::Inclusion => RelationKind::Inclusion,
+                    mesa_area_graph::Relation::Adjacency => RelationKind::Adjacency,
+                };
+                (e.source().index(), e.target().index(), kind)
+            })
+            .collect()
+    }
+    fn top_level(&self) -> Option<u8> {
+        // mesa-area-graph ranks the root 4, above area levels 0..=3.
+        Some(mesa_area_graph::NodeLevel::Root.rank() - 1)
+    }
 }
 
 /// A compact, index-based copy of an Area Graph (indices `0..n` in `node_ids` order).
@@ -91,7 +128,7 @@ impl GraphSnapshot {
             boxes.push(b);
             levels.push(graph.level(id));
         }
-        let max_level = levels
+        let max_present = levels
             .iter()
             .filter_map(|l| match l {
                 NodeLevel::Level(v) => Some(*v),
@@ -99,6 +136,9 @@ impl GraphSnapshot {
             })
             .max()
             .unwrap_or(0);
+        let max_level = graph
+            .top_level()
+            .map_or(max_present, |t| t.max(max_present));
         if max_level == u8::MAX {
             return Err(bad("level 255 is reserved".into()));
         }
@@ -159,7 +199,12 @@ impl GraphSnapshot {
         let strip = |lists: &Vec<Vec<u32>>| -> Vec<Vec<u32>> {
             lists
                 .iter()
-                .map(|l| l.iter().copied().filter(|&x| !is_root[x as usize]).collect())
+                .map(|l| {
+                    l.iter()
+                        .copied()
+                        .filter(|&x| !is_root[x as usize])
+                        .collect()
+                })
                 .collect()
         };
         let rootless = [strip(&parents), strip(&children), strip(&neighbours)];
@@ -302,7 +347,11 @@ mod tests {
     #[test]
     fn snapshot_derives_relations() {
         // 0 ⊂ 2, 1 ⊂ 2, 0 ~ 1 adjacent, 2 ⊂ root.
-        let boxes = [b(0., 0., 100., 100.), b(60., 0., 160., 100.), b(0., 0., 200., 200.)];
+        let boxes = [
+            b(0., 0., 100., 100.),
+            b(60., 0., 160., 100.),
+            b(0., 0., 200., 200.),
+        ];
         let g = SimpleAreaGraph::from_boxes(&boxes, b(0., 0., 640., 480.), &[0.0, 15000.0, 1e9]);
         let s = GraphSnapshot::from_view(&g, "0").unwrap();
         assert_eq!(s.rank, vec![0, 0, 1, 2]);
@@ -320,14 +369,17 @@ mod tests {
 
     #[test]
     fn bad_graphs_are_errors() {
-        let mut g = SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
+        let mut g =
+            SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
         g.edges.push((0, 99, RelationKind::Adjacency));
         let err = GraphSnapshot::from_view(&g, "1").unwrap_err();
         assert!(err.to_string().contains("unknown node"), "{err}");
-        let mut g = SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
+        let mut g =
+            SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
         g.nodes[0].box_in_graph = b(5., 0., 1., 1.);
         assert!(GraphSnapshot::from_view(&g, "0").is_err());
-        let mut g = SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
+        let mut g =
+            SimpleAreaGraph::from_boxes(&[b(0., 0., 10., 10.)], b(0., 0., 64., 48.), &[0.0]);
         g.nodes[1].id = 0;
         assert!(GraphSnapshot::from_view(&g, "0").is_err());
     }

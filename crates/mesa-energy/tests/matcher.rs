@@ -12,16 +12,16 @@ const FRAME: BoxF = BoxF::new(0.0, 0.0, 640.0, 480.0);
 /// A layered scene (x, y, w, h): levels 3, 2, 2, 1 ×4, 0 ×3 (see the comments for relations).
 fn scene_boxes() -> Vec<BoxF> {
     [
-        (20., 20., 480., 400.),  // 0 A: level 3
-        (40., 40., 280., 260.),  // 1 B: level 2, in A
+        (20., 20., 480., 400.),   // 0 A: level 3
+        (40., 40., 280., 260.),   // 1 B: level 2, in A
         (340., 180., 270., 260.), // 2 C: level 2, adjacent to A
-        (60., 60., 150., 140.),  // 3 D: level 1, in B
+        (60., 60., 150., 140.),   // 3 D: level 1, in B
         (170., 150., 140., 140.), // 4 E: level 1, in B
         (380., 220., 160., 150.), // 5 F: level 1, in C
-        (420., 40., 160., 120.), // 6 G: level 1, adjacent to A
-        (70., 70., 90., 80.),    // 7 H: level 0, in D
-        (400., 240., 100., 90.), // 8 I: level 0, in F
-        (200., 320., 100., 90.), // 9 J: level 0, in A only
+        (420., 40., 160., 120.),  // 6 G: level 1, adjacent to A
+        (70., 70., 90., 80.),     // 7 H: level 0, in D
+        (400., 240., 100., 90.),  // 8 I: level 0, in F
+        (200., 320., 100., 90.),  // 9 J: level 0, in A only
     ]
     .iter()
     .map(|&(x, y, w, h)| BoxF::new(x, y, x + w, y + h))
@@ -50,8 +50,17 @@ fn scene_has_the_intended_levels() {
     assert_eq!(
         levels,
         vec![
-            Level(3), Level(2), Level(2), Level(1), Level(1), Level(1), Level(1), Level(0),
-            Level(0), Level(0), Root
+            Level(3),
+            Level(2),
+            Level(2),
+            Level(1),
+            Level(1),
+            Level(1),
+            Level(1),
+            Level(0),
+            Level(0),
+            Level(0),
+            Root
         ]
     );
 }
@@ -122,15 +131,34 @@ fn ablation_switches_change_behaviour_as_expected() {
         matcher(config).match_graphs(&g0, &g1, &mut sim).unwrap()
     };
     let base = run(MatcherConfig::indoor());
-    assert!(base.stats.pruned > 0, "box overlap prunes disjoint subtrees");
+    assert!(
+        base.stats.pruned > 0,
+        "box overlap prunes disjoint subtrees"
+    );
 
     let no_abn = run(MatcherConfig {
         no_abn: true,
         ..MatcherConfig::indoor()
     });
     assert_eq!(no_abn.stats.pruned, 0);
-    assert!(no_abn.stats.similarity_calls > base.stats.similarity_calls);
     assert_eq!(no_abn.matches.len(), base.matches.len());
+    // On the whole matrix, pruning saves exactly the pruned entries.
+    let full = |no_abn| MatcherConfig {
+        no_abn,
+        fill: SimilarityFill::Full,
+        ..MatcherConfig::indoor()
+    };
+    let (dense, pruned) = (run(full(true)), run(full(false)));
+    assert_eq!(dense.stats.computed, dense.stats.matrix_size);
+    assert!(pruned.stats.pruned > 0);
+    assert_eq!(
+        pruned.stats.computed + pruned.stats.pruned,
+        dense.stats.computed
+    );
+    assert_eq!(
+        pruned.matches, base.matches,
+        "the fill does not change the result"
+    );
 
     // E_self ranking sees no context: energies are E_self, context entries are never scored.
     let self_only = run(MatcherConfig {
@@ -167,7 +195,9 @@ fn union_keeps_one_direction_matches() {
     // forward direction finds them.
     let b0 = scene_boxes();
     let mut b1 = b0.clone();
-    b1[3] = BoxF::new(50.0, 50.0, 320.0, 300.0).intersection(&b1[3].scaled_about_centre(1.9)).unwrap();
+    b1[3] = BoxF::new(50.0, 50.0, 320.0, 300.0)
+        .intersection(&b1[3].scaled_about_centre(1.9))
+        .unwrap();
     let g0 = graph_of(&b0);
     let g1 = graph_of(&b1);
     let mut sim = BoxOverlapSimilarity::new(|b| b);
@@ -181,8 +211,15 @@ fn union_keeps_one_direction_matches() {
     })
     .match_graphs(&g0, &g1, &mut sim)
     .unwrap();
-    assert!(inter.matches.iter().all(|m| m.directions == Directions::Both));
-    let both_in_union = uni.matches.iter().filter(|m| m.directions == Directions::Both).count();
+    assert!(inter
+        .matches
+        .iter()
+        .all(|m| m.directions == Directions::Both));
+    let both_in_union = uni
+        .matches
+        .iter()
+        .filter(|m| m.directions == Directions::Both)
+        .count();
     assert_eq!(both_in_union, inter.matches.len());
     assert!(uni.matches.len() > inter.matches.len(), "{:?}", uni.matches);
     assert_eq!(
@@ -206,7 +243,10 @@ fn reversed_pair_gives_mirrored_matches() {
         .unwrap();
     assert_eq!(ab.matches.len(), ba.matches.len());
     for (m, r) in ab.matches.iter().zip(&ba.matches) {
-        assert!(m.box0.iou(&r.box1) > 0.999 && m.box1.iou(&r.box0) > 0.999, "{m:?} {r:?}");
+        assert!(
+            m.box0.iou(&r.box1) > 0.999 && m.box1.iou(&r.box0) > 0.999,
+            "{m:?} {r:?}"
+        );
         assert!((m.energy - r.energy).abs() < 1e-5);
     }
 }
@@ -230,7 +270,13 @@ fn reruns_are_byte_identical() {
         assert!(m.get(key).is_some(), "{key} in {m}");
     }
     assert_eq!(m["directions"], "both");
-    for key in ["nodes0", "nodes1", "similarity_calls", "pruned", "timings_ms"] {
+    for key in [
+        "nodes0",
+        "nodes1",
+        "similarity_calls",
+        "pruned",
+        "timings_ms",
+    ] {
         assert!(v["stats"].get(key).is_some(), "{key}");
     }
     for key in ["similarity", "cuts", "refinement"] {
