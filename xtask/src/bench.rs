@@ -1,4 +1,8 @@
 //! `cargo xtask bench <target>`: benchmarks that compare against external implementations.
+//! Each target lives in its own module.
+
+#[path = "bench_graphcut.rs"]
+mod bench_graphcut;
 
 /// Arguments of `cargo xtask bench`.
 #[derive(clap::Args, Debug)]
@@ -11,13 +15,13 @@ pub struct Args {
 /// Benchmark targets.
 #[derive(clap::Subcommand, Debug)]
 pub enum Target {
-    /// Placeholder.
-    None,
+    /// Our BK max-flow vs PyMaxflow on grids, a segmentation grid and dense MESA-size MRFs.
+    Graphcut(bench_graphcut::Args),
 }
 
 /// Runs the benchmark; returns the process exit code.
 pub fn run(args: Args) -> anyhow::Result<u8> {
     match args.target {
-        Target::None => Ok(0),
+        Target::Graphcut(a) => bench_graphcut::run(a),
     }
 }

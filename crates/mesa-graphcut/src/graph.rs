@@ -193,7 +193,7 @@ impl<C: Capacity> Graph<C> {
         self.num_nodes
     }
 
-    /// Number of pair edges added (self loops are dropped and not counted).
+    /// Number of pair edges stored (self loops and all-zero edges are dropped, not counted).
     pub fn num_edges(&self) -> usize {
         self.edges.len()
     }
@@ -277,7 +277,8 @@ impl<C: Capacity> Graph<C> {
     /// Adds a pair edge `from` → `to` with capacity `cap` and `to` → `from` with `rev_cap`.
     ///
     /// Both must be finite and ≥ 0. A self loop (`from == to`) never crosses a cut and is
-    /// ignored. Parallel edges are allowed (their capacities add up).
+    /// ignored, as is an edge with both capacities zero (dense MRFs add many). Parallel edges
+    /// are allowed (their capacities add up).
     #[inline]
     pub fn add_edge(
         &mut self,
@@ -297,7 +298,8 @@ impl<C: Capacity> Graph<C> {
                 });
             }
         }
-        if from == to {
+        if from == to || (cap == C::ZERO && rev_cap == C::ZERO) {
+            // Never crosses a cut with capacity and never carries flow.
             return Ok(());
         }
         if 2 * (self.edges.len() + 1) > MAX_INDEX {
@@ -483,28 +485,32 @@ impl<C: Capacity> Graph<C> {
 
     fn run_bk(&mut self) {
         let _span = tracing::trace_span!("bk_max_flow", nodes = self.num_nodes).entered();
+        // The node that found the last path stays current and resumes its arc scan where it
+        // stopped: arcs before that point were handled, and any neighbour that has been freed
+        // since pushed this node back into the queue (adoption activates such neighbours).
         let mut current = NONE;
+        let mut resume_at = 0usize;
         loop {
-            let p = if current != NONE && self.nodes[current as usize].tree != FREE {
-                current
+            let (p, start) = if current != NONE && self.nodes[current as usize].tree != FREE {
+                (current, resume_at)
             } else {
                 match self.pop_active() {
-                    Some(p) => p,
+                    Some(p) => (p, self.offsets[p as usize] as usize),
                     None => break,
                 }
             };
             current = NONE;
             self.stats.growths += 1;
             let bridge = if self.nodes[p as usize].tree == TREE_S {
-                self.grow::<true>(p)
+                self.grow::<true>(p, start)
             } else {
-                self.grow::<false>(p)
+                self.grow::<false>(p, start)
             };
-            if bridge == NONE {
+            let Some((bridge, at)) = bridge else {
                 continue;
-            }
-            // p found a path: it stays the current node after augmentation.
+            };
             current = p;
+            resume_at = at;
             self.time = self.time.wrapping_add(1);
             if self.time == 0 {
                 // Timestamps wrapped: clear them so `ts == time` keeps meaning "set this phase".
@@ -519,11 +525,10 @@ impl<C: Capacity> Graph<C> {
         }
     }
 
-    /// Grows the tree of `p` (S when `SOURCE`) over `p`'s arcs. Returns the S→T bridge arc when
-    /// the trees touch, else `NONE`.
+    /// Grows the tree of `p` (S when `SOURCE`) over `p`'s arcs from arc `start` on. When the
+    /// trees touch, returns the S→T bridge arc and the position of the arc that found it.
     #[inline(always)]
-    fn grow<const SOURCE: bool>(&mut self, p: u32) -> u32 {
-        let start = self.offsets[p as usize] as usize;
+    fn grow<const SOURCE: bool>(&mut self, p: u32, start: usize) -> Option<(u32, usize)> {
         let end = self.offsets[p as usize + 1] as usize;
         let (own, other) = if SOURCE {
             (TREE_S, TREE_T)
@@ -552,7 +557,7 @@ impl<C: Capacity> Graph<C> {
                 nq.dist = p_dist + 1;
                 self.push_active(q as u32);
             } else if tree == other {
-                return if SOURCE { a as u32 } else { arc.sister };
+                return Some((if SOURCE { a as u32 } else { arc.sister }, a));
             } else {
                 let nq = &mut self.nodes[q];
                 if nq.ts <= p_ts && nq.dist > p_dist {
@@ -563,7 +568,7 @@ impl<C: Capacity> Graph<C> {
                 }
             }
         }
-        NONE
+        None
     }
 
     #[inline(always)]
