@@ -75,6 +75,44 @@ fn unite(parent: &mut [u32], a: u32, b: u32) {
     }
 }
 
+const ONES: u64 = 0x0101_0101_0101_0101;
+
+fn word(row: &[u8], x: usize) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&row[x..x + 8]);
+    u64::from_le_bytes(a)
+}
+
+/// First index ≥ `x` of a set byte (bool bytes are 0 or 1), or `row.len()`; 8 bytes a step.
+fn next_set(row: &[u8], mut x: usize) -> usize {
+    while x + 8 <= row.len() {
+        let v = word(row, x);
+        if v != 0 {
+            return x + (v.trailing_zeros() / 8) as usize;
+        }
+        x += 8;
+    }
+    while x < row.len() && row[x] == 0 {
+        x += 1;
+    }
+    x
+}
+
+/// First index ≥ `x` of a clear byte, or `row.len()`.
+fn next_clear(row: &[u8], mut x: usize) -> usize {
+    while x + 8 <= row.len() {
+        let v = word(row, x) ^ ONES;
+        if v != 0 {
+            return x + (v.trailing_zeros() / 8) as usize;
+        }
+        x += 8;
+    }
+    while x < row.len() && row[x] != 0 {
+        x += 1;
+    }
+    x
+}
+
 /// The 8-connected components of `mask` whose box area is at least `min_box_area`, in order of
 /// their first pixel (row-major). Works on the mask's box bits only, run by run.
 pub(crate) fn components(
@@ -91,19 +129,14 @@ pub(crate) fn components(
     let mut runs: Vec<Run> = Vec::new();
     let mut parent: Vec<u32> = Vec::new();
     let mut prev_row = 0..0usize;
-    for (y, row) in bits.chunks_exact(w).enumerate() {
+    let bytes: &[u8] = bytemuck::cast_slice(bits);
+    for (y, row) in bytes.chunks_exact(w).enumerate() {
         let first = runs.len();
         let mut p = prev_row.start;
-        let mut x = 0usize;
+        let mut x = next_set(row, 0);
         while x < w {
-            if !row[x] {
-                x += 1;
-                continue;
-            }
             let start = x;
-            while x < w && row[x] {
-                x += 1;
-            }
+            x = next_clear(row, x);
             let (start, end) = (start as u32, x as u32);
             let idx = runs.len() as u32;
             runs.push(Run {
@@ -121,6 +154,7 @@ pub(crate) fn components(
                 unite(&mut parent, idx, q as u32);
                 q += 1;
             }
+            x = next_set(row, x);
         }
         prev_row = first..runs.len();
     }

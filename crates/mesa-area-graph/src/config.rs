@@ -47,7 +47,9 @@ pub struct AreaGraphConfig {
     /// Elbow rule: the knee k is accepted only when inertia(k) ≤ this · inertia(k−1); otherwise
     /// the curve has no knee and k = 1 (default 0.5).
     pub elbow_max_drop_ratio: f32,
-    /// Keep each area's pixel mask (union masks for fused areas) in its node (default true).
+    /// Keep each area's pixel mask (its component; the union for fused areas) in its node
+    /// (default false: later stages use boxes only, and copying and unioning the bits costs
+    /// about 2–3× the rest of the build; see docs/area-graph.md).
     pub keep_masks: bool,
 }
 
@@ -74,7 +76,7 @@ impl Default for AreaGraphConfig {
             kmeans_max_iterations: 100,
             elbow_min_spread: 50.0,
             elbow_max_drop_ratio: 0.5,
-            keep_masks: true,
+            keep_masks: false,
         }
     }
 }
@@ -206,9 +208,9 @@ mod tests {
         assert_eq!(j.delta_high, 0.9);
         assert_eq!(j.graph_frame, Size::new(320, 240));
         assert_eq!(j.max_aspect, 4.0);
-        let t = AreaGraphConfig::from_toml_str("max_aspect = 3.0\nkeep_masks = false\n").unwrap();
+        let t = AreaGraphConfig::from_toml_str("max_aspect = 3.0\nkeep_masks = true\n").unwrap();
         assert_eq!(t.max_aspect, 3.0);
-        assert!(!t.keep_masks);
+        assert!(t.keep_masks);
         let round = toml::to_string(&AreaGraphConfig::default()).unwrap();
         assert_eq!(
             AreaGraphConfig::from_toml_str(&round).unwrap(),

@@ -412,9 +412,9 @@ impl AreaGraph {
 
     /// Builds the graph of the image of `image_size` from its masks (design §4).
     ///
-    /// Masks in another frame than [`AreaGraphConfig::graph_frame`] are resized (nearest) to it
-    /// when their aspect ratio matches the image's within 1%; otherwise, or for an empty frame,
-    /// this is an error. Zero usable areas give a graph with just the root and a warning.
+    /// Masks in the graph frame ([`AreaGraphConfig::graph_frame`]) are used as they are; masks in
+    /// another frame are resized (nearest) to it when their aspect ratio matches the image's
+    /// within 1%; otherwise, or for an empty frame, this is an error. Zero usable areas give a graph with just the root and a warning.
     pub fn build_for_image(
         masks: &Masks,
         image_size: Size,
@@ -435,9 +435,13 @@ impl AreaGraph {
         if image_size.width == 0 || image_size.height == 0 {
             return Err(mismatch("the image is empty"));
         }
+        // Masks already in the graph frame are taken as they are; masks in another frame must
+        // be a resize of the image (aspect ratios within 1%) to be resized to the graph frame.
         let (am, ai) = (masks.frame.aspect_w_over_h(), image_size.aspect_w_over_h());
-        if ((am - ai) / ai).abs() > 0.01 {
-            return Err(mismatch("aspect ratios differ by more than 1%"));
+        if masks.frame != frame && ((am - ai) / ai).abs() > 0.01 {
+            return Err(mismatch(
+                "they are neither in the graph frame nor a resize of the image (aspect ratios differ by more than 1%)",
+            ));
         }
         for (index, e) in masks.entries.iter().enumerate() {
             if e.mask.frame() != masks.frame {
