@@ -13,17 +13,46 @@ fn bench(c: &mut Criterion) {
     let b1 = second_view(&b0, warp, 4.0, 8);
     let (g0, g1) = (graph(&b0), graph(&b1));
     let matcher = GraphMatcher::new(MatcherConfig::indoor()).unwrap();
-    let out = matcher
-        .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
-        .unwrap();
-    let s = &out.stats;
-    println!(
+    for (name, out) in [
+        (
+            "box_overlap",
+            matcher
+                .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+                .unwrap(),
+        ),
+        (
+            "random_hash",
+            matcher
+                .match_graphs(&g0, &g1, &mut HashSimilarity::new(3))
+                .unwrap(),
+        ),
+    ] {
+        let s = &out.stats;
+        eprintln!(
+            "{name}: candidates per source {:.1}",
+            out.forward
+                .iter()
+                .chain(&out.backward)
+                .map(|m| m.fused.len())
+                .sum::<usize>() as f64
+                / (s.sources0 + s.sources1) as f64
+        );
+        eprintln!(
         "graphs: {} + {} nodes, sources {} + {}, computed {} pruned {} of {}, matches {} \
          (forward {}, backward {}); one run: similarity {:.3} ms, cuts {:.3} ms, refinement {:.3} ms",
         s.nodes0, s.nodes1, s.sources0, s.sources1, s.computed, s.pruned, s.matrix_size,
         out.matches.len(), s.forward_matches, s.backward_matches,
         s.timings_ms.similarity, s.timings_ms.cuts, s.timings_ms.refinement
     );
+    }
+    for _ in 0..3 {
+        let t = std::time::Instant::now();
+        let out = matcher
+            .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+            .unwrap();
+        let t = t.elapsed().as_secs_f64() * 1e3;
+        eprintln!("total {t:.3} ms: {:?}", out.stats.timings_ms);
+    }
     let mut group = c.benchmark_group("match_graphs_80_nodes");
     group.bench_function("box_overlap", |b| {
         b.iter(|| {

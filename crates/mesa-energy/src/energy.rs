@@ -103,7 +103,7 @@ pub fn refine(candidates: &[Candidate], max_energy: f32, energy_range: f32) -> O
 /// normalised to sum 1 (negative weights count as 0; all-zero weights give the plain mean).
 pub fn fuse_boxes(boxes: &[(BoxF, f32)]) -> BoxF {
     let total: f32 = boxes.iter().map(|(_, w)| w.max(0.0)).sum();
-    let uniform = !(total > 0.0);
+    let uniform = total.is_nan() || total <= 0.0;
     let (mut cx, mut cy, mut hw, mut hh) = (0.0f32, 0.0f32, 0.0f32, 0.0f32);
     for (b, w) in boxes {
         let w = if uniform {
