@@ -1,10 +1,134 @@
-//! `cargo xtask demo` (placeholder until its issue fills it).
+//! `cargo xtask demo [IMG0 IMG1]`: the main job on two images, or on the built-in demo scene.
+//!
+//! Sets up what is missing, builds the `mesa` binary (release) and runs it stage by stage,
+//! writing every output into `--out` (default `out/demo`): masks and their overlays, the Area
+//! Graphs with drawings, and (once the matcher exists) the area matches.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+
+use crate::{paths, setup};
 
 /// Arguments of `cargo xtask demo`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Two images; when absent, a synthetic scene pair is rendered and used.
+    #[arg(num_args = 0..=2)]
+    pub images: Vec<PathBuf>,
+    /// Output folder.
+    #[arg(long, default_value = "out/demo")]
+    pub out: PathBuf,
+    /// Seed of the synthetic demo scene.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+}
 
-/// Runs `cargo xtask demo`; returns the process exit code.
-pub fn run(_args: Args) -> anyhow::Result<u8> {
-    anyhow::bail!("cargo xtask demo is not built yet")
+/// Runs the demo; returns the exit code.
+pub fn run(args: Args) -> Result<u8> {
+    let t0 = Instant::now();
+    if args.images.len() == 1 {
+        bail!("give two images (or none for the synthetic demo scene)");
+    }
+    if !setup::is_complete() {
+        println!("demo: running setup first");
+        setup::ensure(&setup::Args::default())?;
+    }
+    let out = if args.out.is_absolute() {
+        args.out.clone()
+    } else {
+        paths::root().join(&args.out)
+    };
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+
+    println!("demo: building the mesa binary (release)");
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "--quiet", "-p", "mesa-cli"])
+        .current_dir(paths::root())
+        .status()
+        .context("cannot start cargo build")?;
+    if !status.success() {
+        bail!("building mesa failed ({status})");
+    }
+    let mesa = paths::root().join("target").join("release").join("mesa");
+
+    let images: Vec<PathBuf> = if args.images.is_empty() {
+        let dir = out.join("scene");
+        println!(
+            "demo: rendering synthetic scene (seed {}) into {}",
+            args.seed,
+            dir.display()
+        );
+        render_synthetic_pair(args.seed, &dir)?
+    } else {
+        for p in &args.images {
+            if !p.exists() {
+                bail!("image {} does not exist", p.display());
+            }
+        }
+        args.images.clone()
+    };
+
+    for (i, img) in images.iter().enumerate() {
+        let masks = out.join(format!("masks{i}.json"));
+        mesa_step(
+            &mesa,
+            &format!("segment image {i}"),
+            &[
+                "segment".as_ref(),
+                img.as_os_str(),
+                "--out".as_ref(),
+                masks.as_os_str(),
+                "--viz".as_ref(),
+                out.join(format!("masks{i}.png")).as_os_str(),
+            ],
+        )?;
+        mesa_step(
+            &mesa,
+            &format!("area graph of image {i}"),
+            &[
+                "graph".as_ref(),
+                img.as_os_str(),
+                "--masks".as_ref(),
+                masks.as_os_str(),
+                "--out".as_ref(),
+                out.join(format!("graph{i}.json")).as_os_str(),
+                "--viz".as_ref(),
+                out.join(format!("graph{i}.png")).as_os_str(),
+            ],
+        )?;
+    }
+    println!(
+        "demo: done in {:.1} s; outputs in {}",
+        t0.elapsed().as_secs_f64(),
+        out.display()
+    );
+    Ok(0)
+}
+
+fn mesa_step(mesa: &Path, what: &str, args: &[&std::ffi::OsStr]) -> Result<()> {
+    println!("demo: {what}");
+    let t = Instant::now();
+    let status = Command::new(mesa)
+        .args(args)
+        .status()
+        .with_context(|| format!("cannot run {}", mesa.display()))?;
+    if !status.success() {
+        bail!("{what} failed ({status})");
+    }
+    println!("demo:   {:.0} ms", t.elapsed().as_secs_f64() * 1e3);
+    Ok(())
+}
+
+/// Renders the synthetic demo pair (medium viewpoint change) into `dir`; returns the two colour
+/// images' paths.
+fn render_synthetic_pair(seed: u64, dir: &Path) -> Result<Vec<PathBuf>> {
+    let params = mesa_synth::PairParams::new(mesa_synth::Viewpoint::Medium);
+    let pair = mesa_synth::generate_pair(seed, &params)?;
+    let views = pair.render(&mesa_synth::PhotoSet::default());
+    let manifest = mesa_synth::io::write_pair(dir, &pair, &views)?;
+    Ok(manifest.views.iter().map(|v| dir.join(&v.colour)).collect())
 }
