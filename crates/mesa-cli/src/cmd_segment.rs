@@ -1,13 +1,51 @@
-//! `mesa segment` (placeholder until its issue fills it).
+//! `mesa segment IMG --out masks.json [--viz masks.png]`: the built-in segmenter.
+
+use std::path::PathBuf;
+
+use anyhow::Context;
+use mesa_masks::{viz, write_coco_rle_json};
+use mesa_segment::{Segmenter, SegmenterConfig};
+
+use crate::Internal;
 
 /// Arguments of `mesa segment`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input file.
-    pub input: std::path::PathBuf,
+    /// Input image (PNG or JPEG).
+    pub input: PathBuf,
+    /// Output COCO RLE JSON (masks in the 640×480 graph frame; readable by every command).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Write an overlay PNG of the segments over the (resized) image.
+    #[arg(long)]
+    pub viz: Option<PathBuf>,
 }
 
 /// Runs `mesa segment`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("mesa segment is not built yet ({})", args.input.display())
+    let image = viz::load_rgb(&args.input)?;
+    let segmenter = Segmenter::new(SegmenterConfig::default());
+    let t = std::time::Instant::now();
+    let masks = segmenter
+        .segment(&image)
+        .map_err(|e| Internal(format!("segmenting {}: {e}", args.input.display())))?;
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    write_coco_rle_json(&args.out, &masks)
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "{}: {}x{} -> {} segments in the {}x{} graph frame ({ms:.0} ms) -> {}",
+        args.input.display(),
+        image.width(),
+        image.height(),
+        masks.len(),
+        masks.frame.width,
+        masks.frame.height,
+        args.out.display()
+    );
+    if let Some(out) = &args.viz {
+        let pic = viz::overlay(Some(&image), &masks);
+        viz::save_png(out, &pic).with_context(|| format!("writing {}", out.display()))?;
+        println!("overlay: {}", out.display());
+    }
+    Ok(())
 }
