@@ -20,7 +20,7 @@ fn mesa(args: &[&std::ffi::OsStr]) -> Output {
 
 fn masks_cmd(file: &Path, extra: &[&str]) -> Output {
     let mut a: Vec<&std::ffi::OsStr> = vec!["masks".as_ref(), file.as_os_str()];
-    a.extend(extra.iter().map(|s| s.as_ref()));
+    a.extend(extra.iter().map(|s| std::ffi::OsStr::new(*s)));
     mesa(&a)
 }
 
