@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
-use mesa_masks::{load, viz, LoadOptions};
+use mesa_masks::{load, viz, LoadOptions, DEFAULT_GRAPH_FRAME};
 
 /// Arguments of `mesa masks`.
 #[derive(clap::Args, Debug)]
@@ -47,8 +47,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
     let opts = LoadOptions {
-        // Masks stay in the image frame (native when no image is given).
-        graph_frame: image.as_ref().map(|i| i.size()),
+        // With an image: validated against it and resized to the graph frame, where every
+        // later stage works. Without: kept at their native size.
+        graph_frame: image.as_ref().map(|_| DEFAULT_GRAPH_FRAME),
         expected_image_size: image.as_ref().map(|i| i.size()),
         label_ignore: args.label_ignore,
     };
@@ -61,10 +62,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         loaded.native_size.width, loaded.native_size.height
     );
     if let Some(img) = &image {
-        let resized = if loaded.native_size == img.size() {
-            "same size"
+        let resized = if loaded.native_size == m.frame {
+            "masks already in the graph frame"
         } else {
-            "resized (nearest)"
+            "masks resized (nearest) to the graph frame"
         };
         println!(
             "image:       {} ({}x{}, {resized})",
@@ -76,7 +77,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             img.height()
         );
     }
-    println!("masks:       {}", m.len());
+    println!(
+        "masks:       {} (in the {}x{} {} frame)",
+        m.len(),
+        m.frame.width,
+        m.frame.height,
+        if image.is_some() { "graph" } else { "native" }
+    );
     println!("empty dropped: {}", loaded.empty_dropped);
     let frame_px = m.frame.area().max(1) as f64;
     println!(

@@ -62,7 +62,7 @@ fn good_file_prints_a_summary_and_writes_the_overlay() {
         String::from_utf8_lossy(&out.stderr)
     );
     assert!(stdout.contains("COCO RLE JSON"), "{stdout}");
-    assert!(stdout.contains("masks:       2"), "{stdout}");
+    assert!(stdout.contains("masks:       2 "), "{stdout}");
     assert!(stdout.contains("empty dropped: 1"), "{stdout}");
     assert!(stdout.contains("6x5"), "{stdout}");
     let pic = image::open(&viz).unwrap();

@@ -17,5 +17,7 @@ pub mod viz;
 
 pub use coco::write_coco_rle_json;
 pub use error::MaskError;
-pub use load::{detect, load, load_bytes, LoadOptions, LoadedMasks, MaskFormat};
+pub use load::{
+    detect, load, load_bytes, LoadOptions, LoadedMasks, MaskFormat, DEFAULT_GRAPH_FRAME,
+};
 pub use rle::{Rle, RleError};

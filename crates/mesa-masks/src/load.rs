@@ -8,6 +8,9 @@ use serde_json::Value;
 use crate::rle::Rle;
 use crate::MaskError;
 
+/// The default graph frame of mesa-rs (design §2): 640×480.
+pub const DEFAULT_GRAPH_FRAME: Size = Size::new(640, 480);
+
 /// Largest frame (in pixels) a mask file may declare: 2^28 (e.g. 16384×16384).
 pub const MAX_FRAME_PIXELS: u64 = 1 << 28;
 
@@ -53,7 +56,8 @@ pub struct LoadOptions {
     /// Frame to resize the masks to (nearest); `None` keeps the file's native size.
     pub graph_frame: Option<Size>,
     /// Size of the image the masks belong to; when given, the native size must be a resize of it
-    /// (aspect ratios within [`ASPECT_ERROR`], warned above [`ASPECT_WARN`]).
+    /// (aspect ratios within [`ASPECT_ERROR`], warned above [`ASPECT_WARN`]) or be exactly the
+    /// graph frame (masks already in the graph frame are accepted whatever the aspect).
     pub expected_image_size: Option<Size>,
     /// Label value meaning "unlabelled" in label maps (default 0).
     pub label_ignore: u32,
@@ -178,7 +182,10 @@ fn rel_aspect_diff(a: Size, b: Size) -> f64 {
 fn finish(path: &Path, raw: Raw, opts: &LoadOptions) -> Result<LoadedMasks, MaskError> {
     let mut warnings = Vec::new();
     let native = raw.frame;
-    if let Some(img) = opts.expected_image_size {
+    // Masks already in the graph frame (e.g. written by `mesa segment`, or SAM run at the graph
+    // resolution as the reference does) are the image resized per axis: always accepted.
+    let in_graph_frame = opts.graph_frame == Some(native);
+    if let Some(img) = opts.expected_image_size.filter(|_| !in_graph_frame) {
         if img != native {
             let d = rel_aspect_diff(native, img);
             if d > ASPECT_ERROR {

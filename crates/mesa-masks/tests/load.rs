@@ -380,6 +380,13 @@ fn png_of_the_wrong_size_is_an_error() {
     let e = load(&p, &opts).unwrap_err();
     assert!(matches!(e, MaskError::SizeMismatch { .. }), "{e}");
     assert_names(&e, &p);
+    // Masks exactly in the graph frame are accepted whatever the image's aspect.
+    write_gray8(&p, 640, 480, vec![1; 640 * 480]);
+    let opts_eth = LoadOptions {
+        expected_image_size: Some(Size::new(739, 458)),
+        ..opts
+    };
+    assert!(load(&p, &opts_eth).unwrap().warnings.is_empty());
     // Half the image size is fine (a resize).
     write_gray8(&p, 320, 240, vec![1; 320 * 240]);
     let l = load(&p, &opts).unwrap();
