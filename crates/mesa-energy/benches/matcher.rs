@@ -45,14 +45,22 @@ fn bench(c: &mut Criterion) {
         s.timings_ms.similarity, s.timings_ms.cuts, s.timings_ms.refinement
     );
     }
-    for _ in 0..3 {
-        let t = std::time::Instant::now();
-        let out = matcher
-            .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
-            .unwrap();
-        let t = t.elapsed().as_secs_f64() * 1e3;
-        eprintln!("total {t:.3} ms: {:?}", out.stats.timings_ms);
-    }
+    // The machine is shared: print the minimum and median of 200 runs next to criterion's mean.
+    let mut totals: Vec<f64> = (0..200)
+        .map(|_| {
+            let t = std::time::Instant::now();
+            let out = matcher
+                .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
+                .unwrap();
+            std::hint::black_box(out);
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    totals.sort_by(f64::total_cmp);
+    eprintln!(
+        "box_overlap total per pair over 200 runs: min {:.3} ms, median {:.3} ms",
+        totals[0], totals[100]
+    );
     let mut group = c.benchmark_group("match_graphs_80_nodes");
     group.bench_function("box_overlap", |b| {
         b.iter(|| {

@@ -16,6 +16,7 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+mod amrf;
 pub mod config;
 pub mod directions;
 pub mod energy;

@@ -3,8 +3,8 @@
 use std::time::Instant;
 
 use mesa_core::AreaSimilarity;
-use mesa_graphcut::BinaryMrf;
 
+use crate::amrf::AmrfSolver;
 use crate::directions::combine_directions;
 use crate::energy::{refine, Candidate, EnergyTerms};
 use crate::matrix::{Abn, SimilarityMatrix};
@@ -161,12 +161,21 @@ impl GraphMatcher {
             // Stage 2: one AMRF cut per source.
             let start = Instant::now();
             let cut_span = tracing::info_span!("cuts").entered();
-            let mut mrf = BinaryMrf::<f32>::new(0);
-            let mut labels = Vec::new();
+            let mut solver = AmrfSolver::default();
+            let mut buffers = (Vec::new(), Vec::new());
+            let potts = |g: &GraphSnapshot| -> Vec<(u32, u32, f32)> {
+                g.edges
+                    .iter()
+                    .map(|&(a, b, iou)| (a, b, cfg.lambda * iou))
+                    .filter(|&(_, _, w)| w > 0.0)
+                    .collect()
+            };
+            let (potts0, potts1) = (potts(&g0), potts(&g1));
             let mut cut = |dir: Direction, sources: &[u32]| -> Result<Vec<Vec<u32>>, EnergyError> {
+                let pairs = if dir.forward { &potts1 } else { &potts0 };
                 sources
                     .iter()
-                    .map(|&s| amrf_candidates(dir, s, &matrix, cfg.lambda, &mut mrf, &mut labels))
+                    .map(|&s| amrf_candidates(dir, s, &matrix, pairs, &mut solver, &mut buffers))
                     .collect()
             };
             let cands0 = cut(forward, &sources0)?;
@@ -179,23 +188,32 @@ impl GraphMatcher {
                 let _s = tracing::info_span!("similarity_context").entered();
                 let start = Instant::now();
                 let mut demand = Vec::new();
+                // Per source and relation: R(s) × (∪_{h ∈ H} R(h)), each pair once.
+                let mut mark = vec![u32::MAX; g0.len().max(g1.len())];
+                let mut union = Vec::new();
+                let mut stamp = 0u32;
                 for (dir, sources, cands) in [
                     (forward, &sources0, &cands0),
                     (backward, &sources1, &cands1),
                 ] {
                     for (&s, hs) in sources.iter().zip(cands) {
-                        for &h in hs {
-                            for rel in [Relation::Parents, Relation::Children, Relation::Neighbours]
-                            {
-                                let (a, b) = (
-                                    related(dir.src, s, rel, cfg.root_in_energy),
-                                    related(dir.dst, h, rel, cfg.root_in_energy),
-                                );
-                                for &u in a {
-                                    for &r in b {
-                                        demand.push(dir.entry(u, r));
+                        for rel in [Relation::Parents, Relation::Children, Relation::Neighbours] {
+                            let a = related(dir.src, s, rel, cfg.root_in_energy);
+                            if a.is_empty() {
+                                continue;
+                            }
+                            union.clear();
+                            for &h in hs {
+                                for &r in related(dir.dst, h, rel, cfg.root_in_energy) {
+                                    if mark[r as usize] != stamp {
+                                        mark[r as usize] = stamp;
+                                        union.push(r);
                                     }
                                 }
+                            }
+                            stamp += 1;
+                            for &u in a {
+                                demand.extend(union.iter().map(|&r| dir.entry(u, r)));
                             }
                         }
                     }
@@ -270,24 +288,18 @@ fn amrf_candidates(
     dir: Direction,
     s: u32,
     matrix: &SimilarityMatrix,
-    lambda: f32,
-    mrf: &mut BinaryMrf<f32>,
-    labels: &mut Vec<bool>,
+    pairs: &[(u32, u32, f32)],
+    solver: &mut AmrfSolver,
+    buffers: &mut (Vec<[f32; 2]>, Vec<bool>),
 ) -> Result<Vec<u32>, EnergyError> {
-    let n = dir.dst.len();
-    mrf.reset(n);
-    for h in 0..n as u32 {
+    let (unary, labels) = buffers;
+    unary.clear();
+    unary.extend((0..dir.dst.len() as u32).map(|h| {
         let (i, j) = dir.entry(s, h);
         let sim = matrix.get(i, j);
-        mrf.set_unary(h as usize, sim, 1.0 - sim)?;
-    }
-    for &(a, b, iou) in &dir.dst.edges {
-        let w = lambda * iou;
-        if w > 0.0 {
-            mrf.add_potts(a as usize, b as usize, w)?;
-        }
-    }
-    mrf.solve_into(labels);
+        [sim, 1.0 - sim]
+    }));
+    solver.solve_potts(unary, pairs, labels)?;
     Ok(labels
         .iter()
         .enumerate()
@@ -296,28 +308,54 @@ fn amrf_candidates(
         .collect())
 }
 
-/// `min over (u, r) of 1 − M_S` over the relation's node pairs, `None` when either set is empty.
-fn context_term(
+/// For source `s` and a relation: `best[r] = max over u ∈ R(s) of M_S(u, r)` for every target
+/// node `r` (empty when `R(s)` is empty), so that a candidate's term is
+/// `1 − max over r ∈ R(h) of best[r]` = `min over (u, r) of 1 − M_S(u, r)`.
+fn best_over_source_relatives(
     dir: Direction,
     matrix: &SimilarityMatrix,
     s: u32,
+    rel: Relation,
+    root_in_energy: bool,
+    needed: &[u32],
+    best: &mut Vec<f32>,
+) {
+    best.clear();
+    let a = related(dir.src, s, rel, root_in_energy);
+    if a.is_empty() {
+        return;
+    }
+    best.resize(dir.dst.len(), f32::NEG_INFINITY);
+    for &r in needed {
+        let mut m = f32::NEG_INFINITY;
+        for &u in a {
+            let (i, j) = dir.entry(u, r);
+            m = m.max(matrix.get(i, j));
+        }
+        best[r as usize] = m;
+    }
+}
+
+/// `min over (u ∈ R(s), r ∈ R(h)) of 1 − M_S(u, r)` from [`best_over_source_relatives`];
+/// `None` when either set is empty.
+fn context_term(
+    dir: Direction,
+    best: &[f32],
     h: u32,
     rel: Relation,
     root_in_energy: bool,
 ) -> Option<f32> {
-    let a = related(dir.src, s, rel, root_in_energy);
-    let b = related(dir.dst, h, rel, root_in_energy);
-    if a.is_empty() || b.is_empty() {
+    if best.is_empty() {
         return None;
     }
-    let mut best = f32::NEG_INFINITY;
-    for &u in a {
-        for &r in b {
-            let (i, j) = dir.entry(u, r);
-            best = best.max(matrix.get(i, j));
-        }
+    let b = related(dir.dst, h, rel, root_in_energy);
+    if b.is_empty() {
+        return None;
     }
-    Some(1.0 - best)
+    let m = b
+        .iter()
+        .fold(f32::NEG_INFINITY, |m, &r| m.max(best[r as usize]));
+    Some(1.0 - m)
 }
 
 fn refine_direction(
@@ -328,7 +366,29 @@ fn refine_direction(
     cfg: &MatcherConfig,
 ) -> Vec<DirectionalMatch> {
     let mut out = Vec::new();
+    let rels = [Relation::Parents, Relation::Children, Relation::Neighbours];
+    let mut best: [Vec<f32>; 3] = Default::default();
+    let mut needed = Vec::new();
     for (&s, hs) in sources.iter().zip(candidates) {
+        if !cfg.refine_self {
+            for (k, &rel) in rels.iter().enumerate() {
+                needed.clear();
+                for &h in hs {
+                    needed.extend_from_slice(related(dir.dst, h, rel, cfg.root_in_energy));
+                }
+                needed.sort_unstable();
+                needed.dedup();
+                best_over_source_relatives(
+                    dir,
+                    matrix,
+                    s,
+                    rel,
+                    cfg.root_in_energy,
+                    &needed,
+                    &mut best[k],
+                );
+            }
+        }
         // Empty cut: no match from this source.
         let scored: Vec<(Candidate, f32)> = hs
             .iter()
@@ -338,32 +398,13 @@ fn refine_direction(
                 let energy = if cfg.refine_self {
                     1.0 - sim
                 } else {
+                    let term =
+                        |k: usize| context_term(dir, &best[k], h, rels[k], cfg.root_in_energy);
                     EnergyTerms {
                         self_term: 1.0 - sim,
-                        parent: context_term(
-                            dir,
-                            matrix,
-                            s,
-                            h,
-                            Relation::Parents,
-                            cfg.root_in_energy,
-                        ),
-                        children: context_term(
-                            dir,
-                            matrix,
-                            s,
-                            h,
-                            Relation::Children,
-                            cfg.root_in_energy,
-                        ),
-                        neighbour: context_term(
-                            dir,
-                            matrix,
-                            s,
-                            h,
-                            Relation::Neighbours,
-                            cfg.root_in_energy,
-                        ),
+                        parent: term(0),
+                        children: term(1),
+                        neighbour: term(2),
                     }
                     .global(&cfg.weights)
                 };

@@ -339,3 +339,85 @@ fn backend_errors_propagate() {
     })
     .is_err());
 }
+
+/// The reported energy of every match equals `E_G(h*)` recomputed from the definitions.
+#[test]
+fn energies_equal_brute_force() {
+    use mesa_energy::fixtures::{graph, hierarchy, second_view};
+    use mesa_energy::{EnergyTerms, RelationKind};
+    let warp = Affine2::new(0.97, 0.97, 12.0, 8.0);
+    let b0 = hierarchy(5, 3, 10);
+    let b1 = second_view(&b0, warp, 4.0, 6);
+    let (g0, g1) = (graph(&b0), graph(&b1));
+    let sim = HashSimilarity {
+        power: 0.3,
+        ..HashSimilarity::new(9)
+    };
+    let config = MatcherConfig {
+        no_abn: true,
+        max_energy: 1.0,
+        ..MatcherConfig::indoor()
+    };
+    let out = matcher(config.clone())
+        .match_graphs(&g0, &g1, &mut sim.clone())
+        .unwrap();
+    assert!(out.forward.len() > 10 && out.backward.len() > 10);
+    let relatives = |g: &SimpleAreaGraph, x: usize, which: u8| -> Vec<usize> {
+        let root = |id: usize| g.level(id) == NodeLevel::Root;
+        let mut v: Vec<usize> = g
+            .edges
+            .iter()
+            .filter_map(|&(a, b, kind)| match (which, kind) {
+                (0, RelationKind::Inclusion) if a == x => Some(b),
+                (1, RelationKind::Inclusion) if b == x => Some(a),
+                (2, RelationKind::Adjacency) if a == x => Some(b),
+                (2, RelationKind::Adjacency) if b == x => Some(a),
+                _ => None,
+            })
+            .filter(|&y| !root(y))
+            .collect();
+        v.sort_unstable();
+        v.dedup();
+        v
+    };
+    // S(a in G⁰, b in G¹).
+    let s = |a: usize, b: usize| sim.score_nodes(a, b);
+    let term = |src_g: &SimpleAreaGraph,
+                dst_g: &SimpleAreaGraph,
+                src: usize,
+                h: usize,
+                which: u8,
+                fwd: bool| {
+        let (a, b) = (relatives(src_g, src, which), relatives(dst_g, h, which));
+        let mut best: Option<f32> = None;
+        for &u in &a {
+            for &r in &b {
+                let v = 1.0 - if fwd { s(u, r) } else { s(r, u) };
+                best = Some(best.map_or(v, |x: f32| x.min(v)));
+            }
+        }
+        best
+    };
+    for (list, fwd) in [(&out.forward, true), (&out.backward, false)] {
+        let (src_g, dst_g) = if fwd { (&g0, &g1) } else { (&g1, &g0) };
+        for m in list.iter() {
+            let e_self = 1.0
+                - if fwd {
+                    s(m.source, m.target)
+                } else {
+                    s(m.target, m.source)
+                };
+            let terms = EnergyTerms {
+                self_term: e_self,
+                parent: term(src_g, dst_g, m.source, m.target, 0, fwd),
+                children: term(src_g, dst_g, m.source, m.target, 1, fwd),
+                neighbour: term(src_g, dst_g, m.source, m.target, 2, fwd),
+            };
+            let expected = terms.global(&config.weights);
+            assert!(
+                (m.energy - expected).abs() < 1e-5,
+                "{m:?}: {expected} from {terms:?}"
+            );
+        }
+    }
+}
