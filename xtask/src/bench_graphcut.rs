@@ -24,6 +24,9 @@ pub struct Args {
     /// Repetitions for grid instances (best is reported).
     #[arg(long, default_value_t = 5)]
     pub repeats: usize,
+    /// Only run instances whose name contains this text (e.g. `dense`).
+    #[arg(long)]
+    pub only: Option<String>,
     /// Python interpreter with PyMaxflow (default: the project venv, then `python3`).
     #[arg(long)]
     pub python: Option<PathBuf>,
@@ -219,6 +222,9 @@ pub fn run(args: Args) -> anyhow::Result<u8> {
         instances.push((StInstance::dense_mrf(n, 10 + n as u64), true, 2000));
     }
 
+    if let Some(only) = &args.only {
+        instances.retain(|(inst, ..)| inst.name.contains(only.as_str()));
+    }
     let tmp = std::env::temp_dir().join(format!("mesa-graphcut-bench-{}.mfg", std::process::id()));
     let mut missing = false;
     let mut disagreements = 0;

@@ -384,7 +384,9 @@ impl<C: Capacity> Graph<C> {
             tree: FREE,
         }));
         let total = offsets[n] as usize;
-        self.arcs.clear();
+        // Every slot below `total` is written exactly once below, so only new slots need a value
+        // (no refill when a reused graph has the same size).
+        self.arcs.truncate(total);
         self.arcs.resize(
             total,
             Arc {
@@ -544,7 +546,7 @@ impl<C: Capacity> Graph<C> {
             } else {
                 self.arcs[arc.sister as usize].rcap
             };
-            if !(residual > C::ZERO) {
+            if residual <= C::ZERO {
                 continue;
             }
             let q = arc.head as usize;
@@ -617,7 +619,7 @@ impl<C: Capacity> Graph<C> {
             let par = self.nodes[x].parent;
             if par == TERMINAL {
                 self.nodes[x].tr -= f;
-                if !(self.nodes[x].tr > C::ZERO) {
+                if self.nodes[x].tr <= C::ZERO {
                     self.make_orphan(x);
                 }
                 break;
@@ -627,7 +629,7 @@ impl<C: Capacity> Graph<C> {
             self.arcs[par].rcap += f;
             self.arcs[down].rcap -= f;
             let next = self.arcs[par].head as usize;
-            if !(self.arcs[down].rcap > C::ZERO) {
+            if self.arcs[down].rcap <= C::ZERO {
                 self.make_orphan(x);
             }
             x = next;
@@ -637,7 +639,7 @@ impl<C: Capacity> Graph<C> {
             let par = self.nodes[x].parent;
             if par == TERMINAL {
                 self.nodes[x].tr += f;
-                if !(self.nodes[x].tr < C::ZERO) {
+                if self.nodes[x].tr >= C::ZERO {
                     self.make_orphan(x);
                 }
                 break;
@@ -647,7 +649,7 @@ impl<C: Capacity> Graph<C> {
             self.arcs[par].rcap -= f;
             self.arcs[back].rcap += f;
             let next = self.arcs[par].head as usize;
-            if !(self.arcs[par].rcap > C::ZERO) {
+            if self.arcs[par].rcap <= C::ZERO {
                 self.make_orphan(x);
             }
             x = next;
@@ -700,7 +702,7 @@ impl<C: Capacity> Graph<C> {
             } else {
                 arc.rcap
             };
-            if !(residual > C::ZERO) {
+            if residual <= C::ZERO {
                 continue;
             }
             // Is q rooted at the terminal? Walk up; stop at a node validated this phase.

@@ -105,7 +105,7 @@ impl<C: Capacity> BinaryMrf<C> {
         self.unary.len()
     }
 
-    /// Number of Potts terms added (self pairs are dropped).
+    /// Number of Potts terms stored (self pairs and zero weights are dropped).
     pub fn num_pairs(&self) -> usize {
         self.pairs.len()
     }
@@ -138,7 +138,7 @@ impl<C: Capacity> BinaryMrf<C> {
     }
 
     /// Adds the Potts term `weight · [x_i ≠ x_j]` (`weight` finite and ≥ 0). Repeated pairs add
-    /// up; a self pair (`i == j`) is constant zero and dropped.
+    /// up; a self pair (`i == j`) and a zero weight are constant zero and dropped.
     pub fn add_potts(&mut self, i: usize, j: usize, weight: C) -> Result<(), MrfError> {
         self.check_node(i)?;
         self.check_node(j)?;
@@ -149,7 +149,7 @@ impl<C: Capacity> BinaryMrf<C> {
                 value: weight.to_f64(),
             });
         }
-        if i != j {
+        if i != j && weight > C::ZERO {
             self.pairs.push((i as u32, j as u32, weight));
         }
         Ok(())
