@@ -315,6 +315,26 @@ impl<C: Capacity> Graph<C> {
         Ok(())
     }
 
+    /// Reserves room for `additional` more pair edges.
+    pub fn reserve_edges(&mut self, additional: usize) {
+        self.edges.reserve(additional);
+    }
+
+    /// Appends a pair edge whose nodes and capacities the caller has already validated
+    /// (in range, finite, ≥ 0, not a self loop, not both zero).
+    #[inline(always)]
+    pub(crate) fn push_validated_edge(&mut self, from: u32, to: u32, cap: C, rev_cap: C) {
+        debug_assert!((from as usize) < self.num_nodes && (to as usize) < self.num_nodes);
+        debug_assert!(from != to && cap >= C::ZERO && rev_cap >= C::ZERO);
+        self.edges.push(EdgeSpec {
+            tail: from,
+            head: to,
+            cap,
+            rev_cap,
+        });
+        self.solved = false;
+    }
+
     /// The flow of the last [`Graph::max_flow`] (zero before the first).
     pub fn flow(&self) -> C {
         self.flow

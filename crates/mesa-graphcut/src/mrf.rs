@@ -48,6 +48,9 @@ pub enum MrfError {
         /// The value (converted to f64).
         value: f64,
     },
+    /// More Potts terms than 32-bit arc indices can address.
+    #[error("too many Potts terms for 32-bit arc indices")]
+    TooManyPairs,
 }
 
 /// A minimum-energy labelling.
@@ -150,6 +153,10 @@ impl<C: Capacity> BinaryMrf<C> {
             });
         }
         if i != j && weight > C::ZERO {
+            // Each pair becomes two arcs with 32-bit indices.
+            if self.pairs.len() >= (u32::MAX / 2 - 2) as usize {
+                return Err(MrfError::TooManyPairs);
+            }
             self.pairs.push((i as u32, j as u32, weight));
         }
         Ok(())
@@ -191,8 +198,10 @@ impl<C: Capacity> BinaryMrf<C> {
         for (i, u) in self.unary.iter().enumerate() {
             let _ = graph.add_tedge(i, u[0], u[1]);
         }
+        // Pairs were validated by `add_potts` (in range, finite, > 0, i != j).
+        graph.reserve_edges(self.pairs.len());
         for &(i, j, w) in &self.pairs {
-            let _ = graph.add_edge(i as usize, j as usize, w, w);
+            graph.push_validated_edge(i, j, w, w);
         }
         graph.max_flow();
         labels.clear();
