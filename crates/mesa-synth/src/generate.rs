@@ -722,8 +722,10 @@ mod tests {
 
     #[test]
     fn bad_params_are_errors() {
-        let mut p = PairParams::default();
-        p.size = Size::new(0, 10);
+        let p = PairParams {
+            size: Size::new(0, 10),
+            ..PairParams::default()
+        };
         assert!(matches!(generate_pair(1, &p), Err(SynthError::Param(_))));
         let mut p = PairParams::default();
         p.ranges.orbit_deg = (30.0, 10.0);

@@ -40,13 +40,12 @@ pub fn draw_line(img: &mut RgbImage, (x0, y0): (f64, f64), (x1, y1): (f64, f64),
     }
 }
 
+/// A correspondence `((x_left, y_left), (x_right, y_right))` in the image frames of each view.
+pub type PointPair = ((f64, f64), (f64, f64));
+
 /// [`side_by_side`] with a line per correspondence `((x_left, y_left), (x_right, y_right))`
 /// (image frames of each view), in cycling bright colours.
-pub fn side_by_side_with_lines(
-    left: &RgbImage,
-    right: &RgbImage,
-    lines: &[((f64, f64), (f64, f64))],
-) -> RgbImage {
+pub fn side_by_side_with_lines(left: &RgbImage, right: &RgbImage, lines: &[PointPair]) -> RgbImage {
     const COLOURS: [[u8; 3]; 6] = [
         [255, 40, 40],
         [40, 255, 40],
