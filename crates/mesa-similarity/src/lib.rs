@@ -1,1 +1,41 @@
-//! Placeholder: filled by its issue.
+//! Area similarity (design §6; paper §3.3): how likely two areas of an image pair show the same
+//! scene content, in [0, 1].
+//!
+//! Three [`mesa_core::AreaSimilarity`] backends, each prepared for one image pair with per-area
+//! descriptors cached by (side, node) and pairs scored in batches:
+//! * [`LearnedSimilarity`]: frozen XFeat 1/8 descriptors + per-patch correlation evidence →
+//!   self/cross linear attention → per-patch activity σ; Sim = mean(σ⁰)·mean(σ¹).
+//! * [`CoverageSimilarity`]: training-free; mutual-NN patch matches, σ = covered fraction.
+//! * [`DescriptorSimilarity`]: cosine of pooled descriptors (DesSim ablation).
+//!
+//! Every backend maps its raw score through a [`Calibration`] (default: the logistic map stored
+//! in the model card). [`data`] and [`geometry`] make training/evaluation pairs; the binary
+//! `train_similarity` trains and evaluates the head. See `docs/similarity.md`.
+#![warn(missing_docs)]
+
+pub mod area;
+pub mod backbone;
+pub mod backends;
+pub mod calibration;
+pub mod data;
+pub mod error;
+pub mod eval;
+pub mod evidence;
+pub mod geometry;
+pub mod head;
+pub mod metrics;
+pub mod model;
+#[cfg(feature = "synth")]
+pub mod synthetic;
+pub mod xfeat;
+
+pub use area::{AreaImageConfig, GrayImage};
+pub use backbone::{DenseBackbone, RandomProjectionBackbone};
+pub use backends::{
+    AreaFeatures, CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode,
+    LearnedSimilarity,
+};
+pub use calibration::Calibration;
+pub use error::SimilarityError;
+pub use head::{HeadConfig, SimilarityHead};
+pub use model::{LearnedModel, ModelCard};

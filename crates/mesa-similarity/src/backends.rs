@@ -1,0 +1,493 @@
+//! The three [`AreaSimilarity`] backends, each prepared for one image pair, with per-area
+//! feature caching (keyed by side + node) and batched scoring.
+
+use std::collections::HashMap;
+use std::sync::Arc;
+
+use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, ImageSide, RgbImage, Size};
+use serde::{Deserialize, Serialize};
+use tch::{Kind, Tensor};
+
+use crate::area::{AreaImageConfig, GrayImage};
+use crate::backbone::{normalise_last, patch_descriptors, DenseBackbone};
+use crate::calibration::Calibration;
+use crate::evidence::mnn_matched_flags;
+use crate::model::LearnedModel;
+use crate::SimilarityError;
+
+/// Where per-area descriptors come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FeatureMode {
+    /// One backbone pass per area image (crop → `area_px²`): the paper's way, exact.
+    #[default]
+    PerArea,
+    /// One backbone pass per whole graph-frame image; each area's `grid × grid` descriptors are
+    /// bilinearly resampled from the 1/8 map at its box (the cheap shortcut of design §6).
+    SharedMap,
+}
+
+/// Per-area descriptor cache for one image pair.
+pub struct AreaFeatures<B: DenseBackbone> {
+    backbone: B,
+    images: [GrayImage; 2],
+    area: AreaImageConfig,
+    mode: FeatureMode,
+    chunk: usize,
+    cache: HashMap<(ImageSide, usize), Tensor>,
+    dense_maps: [Option<Tensor>; 2],
+    backbone_passes: usize,
+}
+
+impl<B: DenseBackbone> AreaFeatures<B> {
+    /// Prepares the cache for the two graph-frame images.
+    pub fn new(
+        backbone: B,
+        image0: &RgbImage,
+        image1: &RgbImage,
+        area: AreaImageConfig,
+        mode: FeatureMode,
+    ) -> Result<Self, SimilarityError> {
+        if area.area_px < 32 || area.area_px % 32 != 0 {
+            return Err(SimilarityError::BadParameter {
+                name: "area_px",
+                message: format!("{} is not a positive multiple of 32", area.area_px),
+            });
+        }
+        if !(area.spread.is_finite() && area.spread > 0.0) {
+            return Err(SimilarityError::BadParameter {
+                name: "spread",
+                message: format!("{} must be finite and positive", area.spread),
+            });
+        }
+        Ok(Self {
+            backbone,
+            images: [GrayImage::from_rgb(image0), GrayImage::from_rgb(image1)],
+            area,
+            mode,
+            chunk: 16,
+            cache: HashMap::new(),
+            dense_maps: [None, None],
+            backbone_passes: 0,
+        })
+    }
+
+    /// Backbone passes run so far (one per area image, or one per image in shared-map mode).
+    pub fn backbone_passes(&self) -> usize {
+        self.backbone_passes
+    }
+
+    /// The area-image configuration.
+    pub fn area_config(&self) -> &AreaImageConfig {
+        &self.area
+    }
+
+    fn image(&self, side: ImageSide) -> &GrayImage {
+        match side {
+            ImageSide::First => &self.images[0],
+            ImageSide::Second => &self.images[1],
+        }
+    }
+
+    fn crop_box(&self, r: &AreaImageRef) -> Result<BoxF, SimilarityError> {
+        let size = self.image(r.side).size;
+        let b = self.area.crop_box(&r.box_in_graph, size);
+        if !b.is_valid() || b.width() < 1.0 || b.height() < 1.0 || !r.box_in_graph.is_valid() {
+            return Err(SimilarityError::BadArea {
+                side: r.side,
+                node: r.node,
+                box_in_graph: r.box_in_graph,
+                width: size.width,
+                height: size.height,
+            });
+        }
+        Ok(b)
+    }
+
+    /// Makes sure every referenced area has cached descriptors, computing missing ones batched.
+    pub fn ensure(&mut self, refs: &[AreaImageRef]) -> Result<(), SimilarityError> {
+        let mut missing: Vec<AreaImageRef> = Vec::new();
+        for r in refs {
+            let key = (r.side, r.node);
+            if !self.cache.contains_key(&key) && !missing.iter().any(|m| (m.side, m.node) == key) {
+                missing.push(*r);
+            }
+        }
+        if missing.is_empty() {
+            return Ok(());
+        }
+        let _span =
+            tracing::info_span!("area_features", n = missing.len(), mode = ?self.mode).entered();
+        match self.mode {
+            FeatureMode::PerArea => {
+                let crops: Vec<GrayImage> = missing
+                    .iter()
+                    .map(|r| {
+                        Ok(self
+                            .image(r.side)
+                            .crop_resized(&self.crop_box(r)?, self.area.area_px))
+                    })
+                    .collect::<Result<_, SimilarityError>>()?;
+                let refs_: Vec<&GrayImage> = crops.iter().collect();
+                let desc = patch_descriptors(&self.backbone, &refs_, self.chunk)?;
+                self.backbone_passes += crops.len();
+                for (i, r) in missing.iter().enumerate() {
+                    self.cache.insert((r.side, r.node), desc.get(i as i64));
+                }
+            }
+            FeatureMode::SharedMap => {
+                for r in &missing {
+                    let b = self.crop_box(r)?;
+                    let idx = match r.side {
+                        ImageSide::First => 0,
+                        ImageSide::Second => 1,
+                    };
+                    if self.dense_maps[idx].is_none() {
+                        let img = &self.images[idx];
+                        let padded = pad_to_multiple(img, 32);
+                        let x = crate::backbone::gray_batch(&[&padded], self.backbone.device())?;
+                        self.dense_maps[idx] = Some(self.backbone.dense(&x)?);
+                        self.backbone_passes += 1;
+                    }
+                    let map = self.dense_maps[idx]
+                        .as_ref()
+                        .ok_or(SimilarityError::Backbone("dense map missing".into()))?;
+                    let padded_size = padded_size(self.images[idx].size, 32);
+                    let d = resample_box(map, &b, padded_size, self.area.grid() as i64);
+                    self.cache.insert((r.side, r.node), d);
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The cached `(N, C)` descriptors of an area (after [`AreaFeatures::ensure`]).
+    pub fn get(&self, r: &AreaImageRef) -> Result<&Tensor, SimilarityError> {
+        self.cache.get(&(r.side, r.node)).ok_or_else(|| {
+            SimilarityError::Backbone(format!("area {:?}/{} not cached", r.side, r.node))
+        })
+    }
+}
+
+fn padded_size(size: Size, m: u32) -> Size {
+    Size::new(size.width.div_ceil(m) * m, size.height.div_ceil(m) * m)
+}
+
+/// Pads (edge-replicating) to a multiple of `m` on the right/bottom, so the 1/8 map aligns with
+/// the original pixel grid.
+fn pad_to_multiple(img: &GrayImage, m: u32) -> GrayImage {
+    let ps = padded_size(img.size, m);
+    if ps == img.size {
+        return img.clone();
+    }
+    let mut data = Vec::with_capacity(ps.area());
+    for y in 0..ps.height {
+        let yy = y.min(img.size.height - 1);
+        for x in 0..ps.width {
+            let xx = x.min(img.size.width - 1);
+            data.push(img.data[(yy * img.size.width + xx) as usize]);
+        }
+    }
+    GrayImage { size: ps, data }
+}
+
+/// Bilinearly resamples a `(1, C, h, w)` map covering an image of `image_size` at the
+/// `grid × grid` patch centres of `box_in_image`, returning `(grid², C)` L2-normalised rows.
+pub fn resample_box(map: &Tensor, box_in_image: &BoxF, image_size: Size, grid: i64) -> Tensor {
+    let (w, h) = (image_size.width as f32, image_size.height as f32);
+    let mut coords = Vec::with_capacity((grid * grid * 2) as usize);
+    for v in 0..grid {
+        for u in 0..grid {
+            let x = box_in_image.x0 + (u as f32 + 0.5) / grid as f32 * box_in_image.width();
+            let y = box_in_image.y0 + (v as f32 + 0.5) / grid as f32 * box_in_image.height();
+            coords.push(2.0 * x / w - 1.0);
+            coords.push(2.0 * y / h - 1.0);
+        }
+    }
+    let g = Tensor::from_slice(&coords)
+        .view([1, grid, grid, 2])
+        .to_device(map.device());
+    tch::no_grad(|| {
+        // mode 0 = bilinear, padding 1 = border, align_corners = false.
+        let s = map.grid_sampler(&g, 0, 1, false); // (1, C, grid, grid)
+        normalise_last(&s.flatten(2, 3).transpose(1, 2).squeeze_dim(0))
+    })
+}
+
+/// Raw coverage similarity of two areas' `(N, C)` descriptors on `grid × grid` patches:
+/// σ of a side = fraction of its patches within `radius` patches of a mutual-NN match with
+/// cosine ≥ `min_cosine`; returns `(σ⁰·σ¹, σ⁰, σ¹)`.
+pub fn coverage_raw(
+    desc0: &Tensor,
+    desc1: &Tensor,
+    grid: i64,
+    min_cosine: f64,
+    radius: i64,
+) -> (f32, f32, f32) {
+    let (m0, m1) = mnn_matched_flags(desc0, desc1, min_cosine);
+    let cover = |m: Tensor| -> f32 {
+        let m = m.to_kind(Kind::Float);
+        let m = if radius > 0 {
+            m.view([1, 1, grid, grid]).max_pool2d(
+                [2 * radius + 1, 2 * radius + 1],
+                [1, 1],
+                [radius, radius],
+                [1, 1],
+                false,
+            )
+        } else {
+            m
+        };
+        m.mean(Kind::Float).double_value(&[]) as f32
+    };
+    let (s0, s1) = (cover(m0), cover(m1));
+    (s0 * s1, s0, s1)
+}
+
+/// Raw descriptor similarity (DesSim): cosine of the mean-pooled descriptors, clamped at 0.
+pub fn descriptor_raw(desc0: &Tensor, desc1: &Tensor) -> f32 {
+    let p0 = normalise_last(&desc0.mean_dim([0i64].as_slice(), false, Kind::Float));
+    let p1 = normalise_last(&desc1.mean_dim([0i64].as_slice(), false, Kind::Float));
+    (p0 * p1).sum(Kind::Float).double_value(&[]).max(0.0) as f32
+}
+
+/// Coverage-backend settings.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CoverageConfig {
+    /// Minimum cosine of a mutual-NN patch match (0.8).
+    pub min_cosine: f64,
+    /// A match covers the patches within this many patch steps (0 = its own patch only).
+    pub cover_radius: i64,
+    /// Raw → calibrated map.
+    pub calibration: Calibration,
+}
+
+impl Default for CoverageConfig {
+    fn default() -> Self {
+        Self {
+            min_cosine: 0.8,
+            cover_radius: 0,
+            calibration: Calibration::Identity,
+        }
+    }
+}
+
+fn check_pairs(pairs: &[(AreaImageRef, AreaImageRef)]) -> Result<(), SimilarityError> {
+    for (a, b) in pairs {
+        if a.side != ImageSide::First || b.side != ImageSide::Second {
+            return Err(SimilarityError::BadParameter {
+                name: "pairs",
+                message: format!(
+                    "pair ({:?} {}, {:?} {}) is not (First, Second)",
+                    a.side, a.node, b.side, b.node
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
+fn all_refs(pairs: &[(AreaImageRef, AreaImageRef)]) -> Vec<AreaImageRef> {
+    pairs.iter().flat_map(|(a, b)| [*a, *b]).collect()
+}
+
+/// Training-free coverage similarity (the reference's "MESA-free", on XFeat patches).
+pub struct CoverageSimilarity<B: DenseBackbone> {
+    features: AreaFeatures<B>,
+    config: CoverageConfig,
+}
+
+impl<B: DenseBackbone> CoverageSimilarity<B> {
+    /// Prepares the backend for one image pair.
+    pub fn new(
+        backbone: B,
+        image0: &RgbImage,
+        image1: &RgbImage,
+        area: AreaImageConfig,
+        mode: FeatureMode,
+        config: CoverageConfig,
+    ) -> Result<Self, SimilarityError> {
+        Ok(Self {
+            features: AreaFeatures::new(backbone, image0, image1, area, mode)?,
+            config,
+        })
+    }
+
+    /// Raw (uncalibrated) scores.
+    pub fn raw_scores(
+        &mut self,
+        pairs: &[(AreaImageRef, AreaImageRef)],
+    ) -> Result<Vec<f32>, SimilarityError> {
+        check_pairs(pairs)?;
+        self.features.ensure(&all_refs(pairs))?;
+        let grid = self.features.area_config().grid() as i64;
+        pairs
+            .iter()
+            .map(|(a, b)| {
+                Ok(coverage_raw(
+                    self.features.get(a)?,
+                    self.features.get(b)?,
+                    grid,
+                    self.config.min_cosine,
+                    self.config.cover_radius,
+                )
+                .0)
+            })
+            .collect()
+    }
+
+    /// The feature cache (for statistics).
+    pub fn features(&self) -> &AreaFeatures<B> {
+        &self.features
+    }
+}
+
+impl<B: DenseBackbone> AreaSimilarity for CoverageSimilarity<B> {
+    fn name(&self) -> &str {
+        "coverage"
+    }
+    fn score(&mut self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Result<Vec<f32>, CoreError> {
+        let _span = tracing::info_span!("similarity_coverage", pairs = pairs.len()).entered();
+        let raw = self.raw_scores(pairs)?;
+        Ok(self.config.calibration.apply(&raw))
+    }
+}
+
+/// Descriptor similarity (the paper's DesSim ablation).
+pub struct DescriptorSimilarity<B: DenseBackbone> {
+    features: AreaFeatures<B>,
+    calibration: Calibration,
+}
+
+impl<B: DenseBackbone> DescriptorSimilarity<B> {
+    /// Prepares the backend for one image pair.
+    pub fn new(
+        backbone: B,
+        image0: &RgbImage,
+        image1: &RgbImage,
+        area: AreaImageConfig,
+        mode: FeatureMode,
+        calibration: Calibration,
+    ) -> Result<Self, SimilarityError> {
+        Ok(Self {
+            features: AreaFeatures::new(backbone, image0, image1, area, mode)?,
+            calibration,
+        })
+    }
+
+    /// Raw (uncalibrated) scores.
+    pub fn raw_scores(
+        &mut self,
+        pairs: &[(AreaImageRef, AreaImageRef)],
+    ) -> Result<Vec<f32>, SimilarityError> {
+        check_pairs(pairs)?;
+        self.features.ensure(&all_refs(pairs))?;
+        pairs
+            .iter()
+            .map(|(a, b)| Ok(descriptor_raw(self.features.get(a)?, self.features.get(b)?)))
+            .collect()
+    }
+}
+
+impl<B: DenseBackbone> AreaSimilarity for DescriptorSimilarity<B> {
+    fn name(&self) -> &str {
+        "descriptor"
+    }
+    fn score(&mut self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Result<Vec<f32>, CoreError> {
+        let _span = tracing::info_span!("similarity_descriptor", pairs = pairs.len()).entered();
+        let raw = self.raw_scores(pairs)?;
+        Ok(self.calibration.apply(&raw))
+    }
+}
+
+/// The learned patch-activity similarity (paper §3.3).
+pub struct LearnedSimilarity<B: DenseBackbone> {
+    features: AreaFeatures<B>,
+    model: Arc<LearnedModel>,
+    calibration: Calibration,
+    /// Pairs per head forward.
+    pub batch: usize,
+}
+
+impl<B: DenseBackbone> LearnedSimilarity<B> {
+    /// Prepares the backend for one image pair; the area config and calibration come from the
+    /// model card (override the calibration with [`LearnedSimilarity::with_calibration`]).
+    pub fn new(
+        backbone: B,
+        model: Arc<LearnedModel>,
+        image0: &RgbImage,
+        image1: &RgbImage,
+        mode: FeatureMode,
+    ) -> Result<Self, SimilarityError> {
+        let area = model.card.area;
+        let calibration = model.calibration_for("learned");
+        Ok(Self {
+            features: AreaFeatures::new(backbone, image0, image1, area, mode)?,
+            model,
+            calibration,
+            batch: 16,
+        })
+    }
+
+    /// Replaces the calibration.
+    pub fn with_calibration(mut self, calibration: Calibration) -> Self {
+        self.calibration = calibration;
+        self
+    }
+
+    /// Raw scores `mean(σ⁰)·mean(σ¹)`, batched `self.batch` pairs per head forward.
+    pub fn raw_scores(
+        &mut self,
+        pairs: &[(AreaImageRef, AreaImageRef)],
+    ) -> Result<Vec<f32>, SimilarityError> {
+        check_pairs(pairs)?;
+        self.features.ensure(&all_refs(pairs))?;
+        let g = self.features.area_config().grid() as i64;
+        let mut out = Vec::with_capacity(pairs.len());
+        for chunk in pairs.chunks(self.batch.max(1)) {
+            let d0: Vec<&Tensor> = chunk
+                .iter()
+                .map(|(a, _)| self.features.get(a))
+                .collect::<Result<_, _>>()?;
+            let d1: Vec<&Tensor> = chunk
+                .iter()
+                .map(|(_, b)| self.features.get(b))
+                .collect::<Result<_, _>>()?;
+            let sim = self.model.raw_similarity(
+                &Tensor::stack(&d0, 0),
+                &Tensor::stack(&d1, 0),
+                (g, g),
+            )?;
+            out.extend(sim);
+        }
+        Ok(out)
+    }
+
+    /// Per-patch activity maps (σ⁰, σ¹) of one pair, `grid × grid` row-major.
+    pub fn activity_maps(
+        &mut self,
+        pair: &(AreaImageRef, AreaImageRef),
+    ) -> Result<(Vec<f32>, Vec<f32>), SimilarityError> {
+        check_pairs(std::slice::from_ref(pair))?;
+        self.features.ensure(&[pair.0, pair.1])?;
+        let g = self.features.area_config().grid() as i64;
+        let d0 = self.features.get(&pair.0)?.unsqueeze(0);
+        let d1 = self.features.get(&pair.1)?.unsqueeze(0);
+        let (s0, s1, _) = tch::no_grad(|| self.model.head.activity(&d0, &d1, (g, g), (g, g)));
+        Ok((
+            Vec::try_from(s0.flatten(0, -1))?,
+            Vec::try_from(s1.flatten(0, -1))?,
+        ))
+    }
+}
+
+impl<B: DenseBackbone> AreaSimilarity for LearnedSimilarity<B> {
+    fn name(&self) -> &str {
+        "learned"
+    }
+    fn score(&mut self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Result<Vec<f32>, CoreError> {
+        let _span = tracing::info_span!("similarity_learned", pairs = pairs.len()).entered();
+        let raw = self.raw_scores(pairs)?;
+        Ok(self.calibration.apply(&raw))
+    }
+}

@@ -1,0 +1,816 @@
+//! Trains the learned area-similarity head (design §6) on homography pairs from real photos and
+//! synthetic 3-D scene pairs, fits the calibration of every backend on validation pairs,
+//! evaluates on held-out sets and writes `head.safetensors` + `card.json` into `--out`.
+//!
+//! `cargo xtask train-similarity` shells out to this binary.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use mesa_similarity::area::{AreaImageConfig, GrayImage};
+use mesa_similarity::backbone::{patch_descriptors, DenseBackbone, RandomProjectionBackbone};
+use mesa_similarity::backends::{
+    coverage_raw, descriptor_raw, CoverageConfig, CoverageSimilarity, DescriptorSimilarity,
+    FeatureMode, LearnedSimilarity,
+};
+use mesa_similarity::calibration::{fit_logistic, Calibration};
+use mesa_similarity::data::{
+    homography_pair, list_photos, load_rgb, resize_rgb, sample_training_pair, AreaPairSample,
+    GeometricPair,
+};
+use mesa_similarity::eval::{
+    area_refs, calibration_set, figures, load_homography_pair, load_rgbd_pair, sample_triplets,
+    BackendFigures, EvalPair, GRAPH_SIZE,
+};
+use mesa_similarity::head::HeadConfig;
+use mesa_similarity::metrics::{ranking_accuracy, roc_auc};
+use mesa_similarity::model::{blank_card, LearnedModel};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde_json::json;
+use tch::nn::OptimizerConfig;
+use tch::{Device, Kind, Tensor};
+
+#[derive(Parser, Debug)]
+#[command(about = "Train the learned area-similarity head (mesa-similarity)")]
+struct Args {
+    /// Optimisation steps.
+    #[arg(long, default_value_t = 300)]
+    steps: usize,
+    /// cpu or cuda.
+    #[arg(long, default_value = "cpu")]
+    device: String,
+    /// Output model folder (head.safetensors + card.json).
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of data sampling and initialisation.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Extra photo folders (recursively). The Debian opencv-doc examples are always used when present.
+    #[arg(long, num_args = 0..)]
+    data: Vec<PathBuf>,
+    /// Held-out data sets root (default: $MESA_DATA_DIR): oxford-graf, oxford-boat, rgbd-kinect.
+    #[arg(long)]
+    eval_data: Option<PathBuf>,
+    /// Area pairs per step.
+    #[arg(long, default_value_t = 8)]
+    batch: usize,
+    /// Attention width d.
+    #[arg(long, default_value_t = 64)]
+    d_model: i64,
+    /// Attention heads.
+    #[arg(long, default_value_t = 4)]
+    heads: i64,
+    /// (self + cross) rounds.
+    #[arg(long, default_value_t = 2)]
+    layers: i64,
+    /// Area image side.
+    #[arg(long, default_value_t = 320)]
+    area_px: u32,
+    /// AdamW learning rate.
+    #[arg(long, default_value_t = 1e-3)]
+    lr: f64,
+    /// Validate every this many steps.
+    #[arg(long, default_value_t = 50)]
+    val_every: usize,
+    /// Validation area pairs.
+    #[arg(long, default_value_t = 96)]
+    val_pairs: usize,
+    /// Synthetic scene pairs rendered for training (0 = none); half as many for validation.
+    #[arg(long, default_value_t = 24)]
+    synth_pairs: usize,
+    /// Fraction of training samples drawn from synthetic pairs.
+    #[arg(long, default_value_t = 0.35)]
+    synth_fraction: f64,
+    /// Triplets per held-out image pair.
+    #[arg(long, default_value_t = 24)]
+    eval_triplets: usize,
+    /// Torch intra-op threads (0 = libtorch default).
+    #[arg(long, default_value_t = 2)]
+    threads: i32,
+    /// Backbone: xfeat, or random-projection (pipeline smoke tests only).
+    #[arg(long, default_value = "xfeat")]
+    backbone: String,
+    /// XFeat weights (safetensors).
+    #[arg(long, default_value = "weights/xfeat.safetensors")]
+    xfeat_weights: PathBuf,
+    /// Disable the correlation evidence (ablation).
+    #[arg(long)]
+    no_evidence: bool,
+    /// Stop training after this many seconds of training (0 = no limit); the card records the
+    /// steps actually run.
+    #[arg(long, default_value_t = 0)]
+    time_budget_s: u64,
+    /// Skip training: load `--out`, refit calibration, re-evaluate and rewrite its card.
+    #[arg(long)]
+    eval_only: bool,
+}
+
+const OPENCV_DOC: &str = "/usr/share/doc/opencv-doc/examples/data";
+/// Names never used for training: the held-out evaluation images.
+const HELD_OUT: &[&str] = &["graf", "oxford-", "rgbd-kinect", "boat"];
+
+fn load_backbone(args: &Args, device: Device) -> Result<Box<dyn DenseBackbone>> {
+    match args.backbone.as_str() {
+        "random-projection" => Ok(Box::new(RandomProjectionBackbone::new(7, 64))),
+        "xfeat" => mesa_similarity::xfeat::load(&args.xfeat_weights, device)
+            .map(|b| Box::new(b) as Box<dyn DenseBackbone>)
+            .with_context(|| format!("loading XFeat from {}", args.xfeat_weights.display())),
+        other => bail!("unknown backbone {other:?} (xfeat | random-projection)"),
+    }
+}
+
+struct Batch {
+    desc0: Tensor,
+    desc1: Tensor,
+    labels0: Tensor,
+    labels1: Tensor,
+    overlap: Vec<f32>,
+}
+
+fn describe(
+    backbone: &dyn DenseBackbone,
+    samples: &[AreaPairSample],
+    n_patch: i64,
+) -> Result<Batch> {
+    let a0: Vec<&GrayImage> = samples.iter().map(|s| &s.area0).collect();
+    let a1: Vec<&GrayImage> = samples.iter().map(|s| &s.area1).collect();
+    let desc0 = patch_descriptors(backbone, &a0, 16)?;
+    let desc1 = patch_descriptors(backbone, &a1, 16)?;
+    let b = samples.len() as i64;
+    let l0: Vec<f32> = samples
+        .iter()
+        .flat_map(|s| s.labels0.iter().copied())
+        .collect();
+    let l1: Vec<f32> = samples
+        .iter()
+        .flat_map(|s| s.labels1.iter().copied())
+        .collect();
+    Ok(Batch {
+        desc0,
+        desc1,
+        labels0: Tensor::from_slice(&l0).view([b, n_patch]),
+        labels1: Tensor::from_slice(&l1).view([b, n_patch]),
+        overlap: samples.iter().map(|s| s.overlap).collect(),
+    })
+}
+
+struct Source {
+    photos: Vec<GrayImage>,
+    photo_names: Vec<String>,
+    synth: Vec<GeometricPair>,
+}
+
+impl Source {
+    fn draw(
+        &self,
+        rng: &mut ChaCha8Rng,
+        cfg: &AreaImageConfig,
+        n: usize,
+        synth_fraction: f64,
+    ) -> Vec<AreaPairSample> {
+        let mut out = Vec::with_capacity(n);
+        while out.len() < n {
+            let use_synth = !self.synth.is_empty() && rng.random::<f64>() < synth_fraction;
+            let pair_owned;
+            let pair = if use_synth {
+                &self.synth[rng.random_range(0..self.synth.len())]
+            } else {
+                let k = rng.random_range(0..self.photos.len());
+                pair_owned = homography_pair(rng, &self.photos[k], &self.photo_names[k]);
+                &pair_owned
+            };
+            // Two samples per geometric pair.
+            for _ in 0..2 {
+                if out.len() < n {
+                    if let Some(s) = sample_training_pair(rng, pair, cfg) {
+                        out.push(s);
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+#[cfg(feature = "synth")]
+fn render_synth(seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
+    let photos = mesa_synth::PhotoSet::default();
+    let levels = [
+        mesa_synth::Viewpoint::Small,
+        mesa_synth::Viewpoint::Medium,
+        mesa_synth::Viewpoint::Large,
+    ];
+    seeds
+        .filter_map(|s| {
+            match mesa_similarity::synthetic::synthetic_pair(s, levels[(s % 3) as usize], &photos) {
+                Ok(p) => Some(p),
+                Err(e) => {
+                    eprintln!("synthetic seed {s} skipped: {e}");
+                    None
+                }
+            }
+        })
+        .collect()
+}
+
+#[cfg(not(feature = "synth"))]
+fn render_synth(_seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
+    Vec::new()
+}
+
+fn pair_metrics(raw: &[f32], overlap: &[f32]) -> (Option<f64>, Option<f64>) {
+    let labels: Vec<bool> = overlap.iter().map(|&o| o > 0.3).collect();
+    // Ranking: every (true, disjoint) pair of the set.
+    let pos: Vec<f32> = raw
+        .iter()
+        .zip(overlap)
+        .filter(|(_, &o)| o > 0.3)
+        .map(|(s, _)| *s)
+        .collect();
+    let neg: Vec<f32> = raw
+        .iter()
+        .zip(overlap)
+        .filter(|(_, &o)| o < 0.05)
+        .map(|(s, _)| *s)
+        .collect();
+    let pairs: Vec<(f32, f32)> = pos
+        .iter()
+        .flat_map(|&p| neg.iter().map(move |&n| (p, n)))
+        .collect();
+    (roc_auc(raw, &labels), ranking_accuracy(&pairs))
+}
+
+struct Validation {
+    batches: Vec<Batch>,
+}
+
+impl Validation {
+    fn run(&self, model: &LearnedModel, grid: i64) -> (f64, serde_json::Value, Vec<f32>, Vec<f32>) {
+        let mut patch_scores = Vec::new();
+        let mut patch_labels = Vec::new();
+        let mut raw = Vec::new();
+        let mut overlap = Vec::new();
+        let mut loss_sum = 0.0;
+        for b in &self.batches {
+            let (l0, l1) = tch::no_grad(|| {
+                model
+                    .head
+                    .forward(&b.desc0, &b.desc1, (grid, grid), (grid, grid))
+            });
+            let loss = (l0.binary_cross_entropy_with_logits::<Tensor>(
+                &b.labels0,
+                None,
+                None,
+                tch::Reduction::Mean,
+            ) + l1.binary_cross_entropy_with_logits::<Tensor>(
+                &b.labels1,
+                None,
+                None,
+                tch::Reduction::Mean,
+            )) / 2.0;
+            loss_sum += loss.double_value(&[]);
+            let (s0, s1) = (l0.sigmoid(), l1.sigmoid());
+            let sim = s0.mean_dim([1i64].as_slice(), false, Kind::Float)
+                * s1.mean_dim([1i64].as_slice(), false, Kind::Float);
+            raw.extend(Vec::<f32>::try_from(sim).unwrap_or_default());
+            overlap.extend(&b.overlap);
+            for (s, l) in [(&s0, &b.labels0), (&s1, &b.labels1)] {
+                patch_scores.extend(Vec::<f32>::try_from(s.flatten(0, -1)).unwrap_or_default());
+                patch_labels.extend(
+                    Vec::<f32>::try_from(l.flatten(0, -1))
+                        .unwrap_or_default()
+                        .into_iter()
+                        .map(|x| x > 0.5),
+                );
+            }
+        }
+        let patch_auc = roc_auc(&patch_scores, &patch_labels);
+        let (pair_auc, rank) = pair_metrics(&raw, &overlap);
+        let loss = loss_sum / self.batches.len().max(1) as f64;
+        (
+            loss,
+            json!({"loss": loss, "patch_roc_auc": patch_auc, "pair_roc_auc": pair_auc, "ranking_accuracy": rank,
+                   "pairs": raw.len(), "patches_positive_fraction": patch_labels.iter().filter(|&&l| l).count() as f64 / patch_labels.len().max(1) as f64}),
+            raw,
+            overlap,
+        )
+    }
+}
+
+fn baseline_raw(batches: &[Batch], grid: i64, cov: &CoverageConfig) -> (Vec<f32>, Vec<f32>) {
+    let mut c = Vec::new();
+    let mut d = Vec::new();
+    for b in batches {
+        for i in 0..b.desc0.size()[0] {
+            let (x, y) = (b.desc0.get(i), b.desc1.get(i));
+            c.push(coverage_raw(&x, &y, grid, cov.min_cosine, cov.cover_radius).0);
+            d.push(descriptor_raw(&x, &y));
+        }
+    }
+    (c, d)
+}
+
+fn fmt(x: Option<f64>) -> String {
+    x.map_or("  n/a".into(), |v| format!("{v:.3}"))
+}
+
+fn evaluate(
+    model: &Arc<LearnedModel>,
+    backbone: &dyn DenseBackbone,
+    sets: &[(String, Vec<EvalPair>)],
+    triplets: usize,
+    seed: u64,
+) -> Result<serde_json::Value> {
+    let mut out = serde_json::Map::new();
+    let area = model.card.area;
+    let cov_cfg = CoverageConfig {
+        calibration: model.calibration_for("coverage"),
+        ..model.card.coverage
+    };
+    for (set_name, pairs) in sets {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0xE7A1);
+        let mut all_pairs = Vec::new();
+        let mut raws: [Vec<f32>; 5] = Default::default();
+        let mut secs = [0f64; 5];
+        let mut triplet_base = 0;
+        for p in pairs {
+            let mut ap = sample_triplets(&mut rng, p, triplets, &area);
+            if ap.is_empty() {
+                continue;
+            }
+            for a in ap.iter_mut() {
+                a.triplet += triplet_base;
+            }
+            triplet_base = ap
+                .iter()
+                .map(|a| a.triplet + 1)
+                .max()
+                .unwrap_or(triplet_base);
+            let refs = area_refs(&ap);
+            let t = Instant::now();
+            raws[0].extend(
+                LearnedSimilarity::new(
+                    backbone,
+                    model.clone(),
+                    &p.rgb0,
+                    &p.rgb1,
+                    FeatureMode::PerArea,
+                )?
+                .raw_scores(&refs)?,
+            );
+            secs[0] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            raws[1].extend(
+                CoverageSimilarity::new(
+                    backbone,
+                    &p.rgb0,
+                    &p.rgb1,
+                    area,
+                    FeatureMode::PerArea,
+                    cov_cfg,
+                )?
+                .raw_scores(&refs)?,
+            );
+            secs[1] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            raws[2].extend(
+                DescriptorSimilarity::new(
+                    backbone,
+                    &p.rgb0,
+                    &p.rgb1,
+                    area,
+                    FeatureMode::PerArea,
+                    Calibration::Identity,
+                )?
+                .raw_scores(&refs)?,
+            );
+            secs[2] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            raws[3].extend(
+                LearnedSimilarity::new(
+                    backbone,
+                    model.clone(),
+                    &p.rgb0,
+                    &p.rgb1,
+                    FeatureMode::SharedMap,
+                )?
+                .raw_scores(&refs)?,
+            );
+            secs[3] += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            raws[4].extend(
+                CoverageSimilarity::new(
+                    backbone,
+                    &p.rgb0,
+                    &p.rgb1,
+                    area,
+                    FeatureMode::SharedMap,
+                    cov_cfg,
+                )?
+                .raw_scores(&refs)?,
+            );
+            secs[4] += t.elapsed().as_secs_f64();
+            all_pairs.extend(ap);
+        }
+        let names = [
+            "learned",
+            "coverage",
+            "descriptor",
+            "learned_shared_map",
+            "coverage_shared_map",
+        ];
+        let cals = [
+            model.calibration_for("learned"),
+            model.calibration_for("coverage"),
+            model.calibration_for("descriptor"),
+            model.calibration_for("learned"),
+            model.calibration_for("coverage"),
+        ];
+        let mut set_out = serde_json::Map::new();
+        println!(
+            "eval {set_name}: {} area pairs ({} image pairs)",
+            all_pairs.len(),
+            pairs.len()
+        );
+        println!(
+            "  {:<22} {:>7} {:>8} {:>7} {:>9} {:>9} {:>8}",
+            "backend", "ROC-AUC", "Spearman", "rank", "cal.true", "cal.disj", "ms/pair"
+        );
+        for k in 0..5 {
+            let f: BackendFigures = figures(&all_pairs, &raws[k], &cals[k]);
+            let ms = 1000.0 * secs[k] / all_pairs.len().max(1) as f64;
+            println!(
+                "  {:<22} {:>7} {:>8} {:>7} {:>9} {:>9} {:>8.1}",
+                names[k],
+                fmt(f.roc_auc),
+                fmt(f.spearman),
+                fmt(f.ranking_accuracy),
+                fmt(f.mean_calibrated_true),
+                fmt(f.mean_calibrated_disjoint),
+                ms
+            );
+            let mut v = serde_json::to_value(f)?;
+            v["ms_per_pair_including_features"] = json!(ms);
+            set_out.insert(names[k].into(), v);
+        }
+        out.insert(set_name.clone(), serde_json::Value::Object(set_out));
+    }
+    Ok(serde_json::Value::Object(out))
+}
+
+fn held_out_sets(root: Option<PathBuf>, synth: Vec<EvalPair>) -> Vec<(String, Vec<EvalPair>)> {
+    let mut sets = Vec::new();
+    if let Some(root) = root {
+        let graf = root.join("oxford-graf");
+        match load_homography_pair(
+            &graf.join("img1.png"),
+            &graf.join("img3.png"),
+            &graf.join("H1to3.txt"),
+        ) {
+            Ok(p) => sets.push(("oxford-graf 1→3".to_string(), vec![p])),
+            Err(e) => eprintln!("oxford-graf skipped: {e}"),
+        }
+        let boat = root.join("oxford-boat");
+        match load_homography_pair(
+            &boat.join("img1.png"),
+            &boat.join("img2.png"),
+            &boat.join("H1to2.txt"),
+        ) {
+            Ok(p) => sets.push(("oxford-boat 1→2".to_string(), vec![p])),
+            Err(e) => eprintln!("oxford-boat skipped: {e}"),
+        }
+        let rgbd = root.join("rgbd-kinect");
+        let pairs: Vec<EvalPair> = [(1, 2), (2, 3), (3, 4), (4, 5), (1, 3), (2, 4), (3, 5)]
+            .iter()
+            .filter_map(|&(i, j)| {
+                load_rgbd_pair(&rgbd, i, j)
+                    .map_err(|e| eprintln!("rgbd {i}-{j} skipped: {e}"))
+                    .ok()
+            })
+            .collect();
+        if !pairs.is_empty() {
+            sets.push(("rgbd-kinect".to_string(), pairs));
+        }
+    } else {
+        eprintln!("SKIPPED held-out real sets: MESA_DATA_DIR unset and no --eval-data");
+    }
+    if !synth.is_empty() {
+        sets.push(("synthetic 3-D scenes".to_string(), synth));
+    }
+    sets
+}
+
+fn main() -> Result<()> {
+    let args = Args::parse();
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    if args.threads > 0 {
+        tch::set_num_threads(args.threads);
+    }
+    let device = match args.device.as_str() {
+        "cpu" => Device::Cpu,
+        "cuda" => Device::cuda_if_available(),
+        d => bail!("--device {d}: expected cpu or cuda"),
+    };
+    tch::manual_seed(args.seed as i64);
+    let started = Instant::now();
+    let backbone = load_backbone(&args, device)?;
+    let area = AreaImageConfig {
+        area_px: args.area_px,
+        spread: 1.0,
+    };
+    let grid = area.grid() as i64;
+    let n_patch = grid * grid;
+
+    // Photos: opencv-doc + given folders, held-out names excluded; split by file.
+    let mut dirs = vec![PathBuf::from(OPENCV_DOC)];
+    dirs.extend(args.data.iter().cloned());
+    let files = list_photos(&dirs, HELD_OUT);
+    let mut photos = Vec::new();
+    let mut names = Vec::new();
+    for f in &files {
+        match load_rgb(f) {
+            Ok(img) if img.width() >= 128 && img.height() >= 128 => {
+                photos.push(GrayImage::from_rgb(&resize_rgb(&img, GRAPH_SIZE)));
+                names.push(f.display().to_string());
+            }
+            Ok(_) => {}
+            Err(e) => eprintln!("skipping {}: {e}", f.display()),
+        }
+    }
+    if photos.len() < 4 && !args.eval_only {
+        bail!(
+            "only {} usable photos found under {:?}; install opencv-doc or pass --data",
+            photos.len(),
+            dirs
+        );
+    }
+    let mut order: Vec<usize> = (0..photos.len()).collect();
+    {
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed ^ 0x5EED);
+        for i in (1..order.len()).rev() {
+            order.swap(i, rng.random_range(0..=i));
+        }
+    }
+    let n_val = (photos.len() / 7).max(1);
+    let pick = |idx: &[usize]| Source {
+        photos: idx.iter().map(|&i| photos[i].clone()).collect(),
+        photo_names: idx.iter().map(|&i| names[i].clone()).collect(),
+        synth: Vec::new(),
+    };
+    let mut val_src = pick(&order[..n_val]);
+    let mut train_src = pick(&order[n_val..]);
+    println!(
+        "photos: {} train, {} validation (from {:?}; held out: {:?})",
+        train_src.photos.len(),
+        val_src.photos.len(),
+        dirs,
+        HELD_OUT
+    );
+
+    // Synthetic scenes: disjoint seed ranges for train / validation / held-out evaluation.
+    let t = Instant::now();
+    let n_syn = if args.eval_only {
+        0
+    } else {
+        args.synth_pairs as u64
+    };
+    train_src.synth = render_synth(1000..1000 + n_syn)
+        .into_iter()
+        .map(|p| p.geometry)
+        .collect();
+    val_src.synth = render_synth(5000..5000 + n_syn.div_ceil(2))
+        .into_iter()
+        .map(|p| p.geometry)
+        .collect();
+    let eval_synth = render_synth(9000..9006);
+    println!(
+        "synthetic pairs: {} train, {} validation, {} held-out ({:.1} s)",
+        train_src.synth.len(),
+        val_src.synth.len(),
+        eval_synth.len(),
+        t.elapsed().as_secs_f64()
+    );
+
+    // Fixed validation set, described once.
+    let mut vrng = ChaCha8Rng::seed_from_u64(args.seed ^ 0xA11D);
+    let val_samples = val_src.draw(&mut vrng, &area, args.val_pairs, args.synth_fraction);
+    let val = Validation {
+        batches: val_samples
+            .chunks(args.batch.max(1))
+            .map(|c| describe(backbone.as_ref(), c, n_patch))
+            .collect::<Result<_>>()?,
+    };
+
+    let head_cfg = HeadConfig {
+        d_model: args.d_model,
+        n_heads: args.heads,
+        n_layers: args.layers,
+        use_evidence: !args.no_evidence,
+        ..HeadConfig::default()
+    };
+    let mut model = if args.eval_only {
+        LearnedModel::load(&args.out, device)?
+    } else {
+        LearnedModel::new(blank_card(backbone.name(), area, head_cfg), device)
+    };
+    let n_params: i64 = model
+        .vs
+        .trainable_variables()
+        .iter()
+        .map(|t| t.numel() as i64)
+        .sum();
+    println!("head: {:?}, {} parameters", model.card.head, n_params);
+
+    let mut curve = Vec::new();
+    let mut val_log = Vec::new();
+    let mut last_loss = f64::NAN;
+    let mut steps_run = 0usize;
+    let train_start = Instant::now();
+    if !args.eval_only {
+        let mut opt = tch::nn::AdamW::default().build(&model.vs, args.lr)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+        let mut ema = f64::NAN;
+        for step in 1..=args.steps {
+            if args.time_budget_s > 0 && train_start.elapsed().as_secs() >= args.time_budget_s {
+                println!("time budget of {} s reached after {} steps", args.time_budget_s, step - 1);
+                let (vl, v, _, _) = val.run(&model, grid);
+                println!("validation @ {}: loss {vl:.4} {v}", step - 1);
+                let mut v = v;
+                v["step"] = json!(step - 1);
+                val_log.push(v);
+                break;
+            }
+            steps_run = step;
+            let t = Instant::now();
+            let samples = train_src.draw(&mut rng, &area, args.batch, args.synth_fraction);
+            let b = describe(backbone.as_ref(), &samples, n_patch)?;
+            let t_feat = t.elapsed().as_secs_f64();
+            let dev = model.vs.device();
+            let (l0, l1) = model.head.forward(
+                &b.desc0.to_device(dev),
+                &b.desc1.to_device(dev),
+                (grid, grid),
+                (grid, grid),
+            );
+            let loss = (l0.binary_cross_entropy_with_logits::<Tensor>(
+                &b.labels0.to_device(dev),
+                None,
+                None,
+                tch::Reduction::Mean,
+            ) + l1.binary_cross_entropy_with_logits::<Tensor>(
+                &b.labels1.to_device(dev),
+                None,
+                None,
+                tch::Reduction::Mean,
+            )) / 2.0;
+            opt.backward_step(&loss);
+            let lv = loss.double_value(&[]);
+            last_loss = lv;
+            ema = if ema.is_nan() {
+                lv
+            } else {
+                0.9 * ema + 0.1 * lv
+            };
+            if step % 10 == 0 || step == 1 {
+                let el = train_start.elapsed().as_secs_f64();
+                let eta = el / step as f64 * (args.steps - step) as f64;
+                println!("step {step:>5}/{} loss {lv:.4} (ema {ema:.4}) {:.2} s/step (features {t_feat:.2} s) elapsed {el:.0} s eta {eta:.0} s", args.steps, t.elapsed().as_secs_f64());
+                curve.push(json!({"step": step, "loss": lv, "loss_ema": ema, "elapsed_s": el}));
+            }
+            if step % args.val_every == 0 || step == args.steps {
+                let (vl, v, _, _) = val.run(&model, grid);
+                println!("validation @ {step}: loss {vl:.4} {v}");
+                let mut v = v;
+                v["step"] = json!(step);
+                val_log.push(v);
+                model.save(&args.out)?;
+            }
+        }
+    }
+    let train_secs = train_start.elapsed().as_secs_f64();
+
+    // Calibration per backend on the validation pairs.
+    let (vl, vfig, learned_raw, overlap) = val.run(&model, grid);
+    let (cov_raw, des_raw) = baseline_raw(&val.batches, grid, &model.card.coverage);
+    let mut validation = json!({"learned": vfig});
+    for (name, raw) in [
+        ("learned", &learned_raw),
+        ("coverage", &cov_raw),
+        ("descriptor", &des_raw),
+    ] {
+        let (s, l) = calibration_set(raw, &overlap);
+        let cal = fit_logistic(&s, &l).unwrap_or(Calibration::Identity);
+        model.card.calibration.insert(name.into(), cal);
+        let c = cal.apply(raw);
+        let (auc, rank) = pair_metrics(raw, &overlap);
+        let mt = c
+            .iter()
+            .zip(&overlap)
+            .filter(|(_, &o)| o > 0.3)
+            .map(|(s, _)| *s as f64)
+            .collect::<Vec<_>>();
+        let md = c
+            .iter()
+            .zip(&overlap)
+            .filter(|(_, &o)| o < 0.05)
+            .map(|(s, _)| *s as f64)
+            .collect::<Vec<_>>();
+        let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+        validation[name]["pair_roc_auc"] = json!(auc);
+        validation[name]["ranking_accuracy"] = json!(rank);
+        validation[name]["mean_calibrated_true"] = json!(mean(&mt));
+        validation[name]["mean_calibrated_disjoint"] = json!(mean(&md));
+        println!("validation {name}: pair ROC-AUC {} ranking {} calibrated true {:.3} disjoint {:.3} ({cal:?})", fmt(auc), fmt(rank), mean(&mt), mean(&md));
+    }
+    validation["learned"]["loss"] = json!(vl);
+    validation["history"] = json!(val_log);
+
+    let model = Arc::new(model);
+    let sets = held_out_sets(
+        args.eval_data
+            .clone()
+            .or_else(|| std::env::var_os("MESA_DATA_DIR").map(PathBuf::from)),
+        eval_synth,
+    );
+    let evaluation = evaluate(
+        &model,
+        backbone.as_ref(),
+        &sets,
+        args.eval_triplets,
+        args.seed,
+    )?;
+    // Best backend: mean held-out ROC-AUC (ties → coverage, which needs no head).
+    let mean_auc = |b: &str| {
+        let v: Vec<f64> = evaluation
+            .as_object()
+            .map(|o| {
+                o.values()
+                    .filter_map(|s| s[b]["roc_auc"].as_f64())
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.iter().sum::<f64>() / v.len().max(1) as f64
+    };
+    let (la, ca, da) = (
+        mean_auc("learned"),
+        mean_auc("coverage"),
+        mean_auc("descriptor"),
+    );
+    let best = if la > ca && la > da {
+        "learned"
+    } else if ca >= da {
+        "coverage"
+    } else {
+        "descriptor"
+    };
+    println!(
+        "mean held-out ROC-AUC: learned {la:.4} coverage {ca:.4} descriptor {da:.4} → best {best}"
+    );
+
+    let mut model = Arc::try_unwrap(model).map_err(|_| anyhow::anyhow!("model still shared"))?;
+    let machine = format!(
+        "{} ({} CPU threads available, torch threads {})",
+        if device == Device::Cpu {
+            "CPU".to_string()
+        } else {
+            format!("{device:?}")
+        },
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(0),
+        tch::get_num_threads()
+    );
+    if !args.eval_only {
+        model.card.training = json!({
+            "command": command,
+            "steps": steps_run, "steps_requested": args.steps, "time_budget_s": args.time_budget_s, "batch_pairs": args.batch, "lr": args.lr, "optimizer": "AdamW (wd 0.01)", "seed": args.seed,
+            "loss": "mean BCE over patches (both sides); patch positive iff > 60 % of its pixels correspond inside the other area",
+            "final_train_loss": last_loss, "wall_time_s": train_secs, "total_time_s": started.elapsed().as_secs_f64(), "machine": machine,
+            "data": {
+                "photo_folders": dirs, "train_photos": train_src.photo_names, "validation_photos": val_src.photo_names,
+                "held_out_names_excluded": HELD_OUT,
+                "synthetic_pairs": {"train_seeds": format!("1000..{}", 1000 + n_syn), "validation_seeds": format!("5000..{}", 5000 + n_syn.div_ceil(2)), "fraction_of_samples": args.synth_fraction},
+                "pair_mix": "50 % counterpart (small jitter), 15 % partial (large shift), 35 % disjoint",
+                "homography": "rotation ±0.5 rad, scale 1/1.6–1.6, corner jitter ±12 %, shift ±10 %; photometric gain/bias/gamma/noise",
+            },
+            "loss_curve": curve,
+            "backbone": backbone.name(),
+        });
+    } else if let Some(t) = model.card.training.as_object_mut() {
+        t.insert("last_eval_command".into(), json!(command));
+    }
+    model.card.validation = validation;
+    model.card.evaluation = evaluation;
+    model.card.best_backend = best.into();
+    model.save(&args.out)?;
+    println!(
+        "wrote {} ({:.0} s)",
+        args.out.display(),
+        started.elapsed().as_secs_f64()
+    );
+    Ok(())
+}

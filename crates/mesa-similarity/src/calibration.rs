@@ -1,0 +1,173 @@
+//! Calibration: raw backend scores → [0, 1] with a true match near 1 and a non-match near 0.
+//!
+//! The default is a fixed monotone map fitted once on validation pairs and stored with the model
+//! card ([`Calibration::Logistic`], Platt scaling `σ(a·s + b)`). The reference's min-max
+//! normalisation of the whole similarity matrix is available as [`Calibration::MinMax`]: it is
+//! applied over the pairs of one `score` call, so pass the whole matrix in one call to get the
+//! reference behaviour.
+
+use serde::{Deserialize, Serialize};
+
+/// How raw scores are mapped to calibrated scores.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum Calibration {
+    /// Raw scores, clamped to [0, 1].
+    Identity,
+    /// `σ(a·s + b)`: a fixed, monotone (for `a > 0`) map fitted on validation pairs.
+    Logistic {
+        /// Slope.
+        a: f32,
+        /// Offset.
+        b: f32,
+    },
+    /// The reference's `(s − min) / (max − min)` over the scores of one call (0 when constant).
+    MinMax,
+}
+
+impl Calibration {
+    /// Applies the map to a batch of raw scores (the batch matters only for [`Calibration::MinMax`]).
+    pub fn apply(&self, raw: &[f32]) -> Vec<f32> {
+        match *self {
+            Calibration::Identity => raw.iter().map(|s| s.clamp(0.0, 1.0)).collect(),
+            Calibration::Logistic { a, b } => raw.iter().map(|&s| sigmoid(a * s + b)).collect(),
+            Calibration::MinMax => {
+                let lo = raw.iter().copied().fold(f32::INFINITY, f32::min);
+                let hi = raw.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                if !(hi > lo) {
+                    // The reference divides by zero here (NaN); we return zeros instead.
+                    return vec![0.0; raw.len()];
+                }
+                raw.iter().map(|s| (s - lo) / (hi - lo)).collect()
+            }
+        }
+    }
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// Fits `σ(a·s + b)` to binary labels by class-balanced, lightly ridge-regularised logistic
+/// regression (Newton's method). Returns `None` when a class is missing.
+///
+/// The ridge term (`1e-4·a²`) keeps `a` finite when the classes are perfectly separable.
+pub fn fit_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration> {
+    let n_pos = labels.iter().filter(|&&l| l).count();
+    let n_neg = labels.len() - n_pos;
+    if n_pos == 0 || n_neg == 0 || raw.len() != labels.len() {
+        return None;
+    }
+    // Standardise s for conditioning, fit in the standardised space, then map back.
+    let n = raw.len() as f64;
+    let mean = raw.iter().map(|&s| s as f64).sum::<f64>() / n;
+    let var = raw.iter().map(|&s| (s as f64 - mean).powi(2)).sum::<f64>() / n;
+    let sd = var.sqrt().max(1e-9);
+    let w_pos = 0.5 / n_pos as f64;
+    let w_neg = 0.5 / n_neg as f64;
+    let lambda = 1e-4;
+    let (mut a, mut b) = (1.0f64, 0.0f64);
+    for _ in 0..100 {
+        let (mut ga, mut gb, mut haa, mut hab, mut hbb) = (lambda * a, 0.0, lambda, 0.0, 0.0);
+        for (&s, &l) in raw.iter().zip(labels) {
+            let z = (s as f64 - mean) / sd;
+            let p = 1.0 / (1.0 + (-(a * z + b)).exp());
+            let w = if l { w_pos } else { w_neg };
+            let y = if l { 1.0 } else { 0.0 };
+            ga += w * (p - y) * z;
+            gb += w * (p - y);
+            let h = w * p * (1.0 - p);
+            haa += h * z * z;
+            hab += h * z;
+            hbb += h;
+        }
+        let det = haa * hbb - hab * hab;
+        if det.abs() < 1e-300 {
+            break;
+        }
+        let da = (hbb * ga - hab * gb) / det;
+        let db = (haa * gb - hab * ga) / det;
+        a -= da;
+        b -= db;
+        if da.abs() + db.abs() < 1e-10 {
+            break;
+        }
+    }
+    let a_raw = a / sd;
+    let b_raw = b - a * mean / sd;
+    Some(Calibration::Logistic {
+        a: a_raw as f32,
+        b: b_raw as f32,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn minmax_spans_unit_interval_and_constant_gives_zeros() {
+        let c = Calibration::MinMax.apply(&[0.2, 0.4, 0.3]);
+        assert!(
+            (c[0] - 0.0).abs() < 1e-6 && (c[1] - 1.0).abs() < 1e-6 && (c[2] - 0.5).abs() < 1e-6
+        );
+        assert_eq!(Calibration::MinMax.apply(&[0.3, 0.3]), vec![0.0, 0.0]);
+    }
+
+    #[test]
+    fn logistic_fit_separates_small_raw_scores() {
+        // Coverage-like raw scores: true ≈ 0.22, false ≈ 0.01.
+        let mut raw = vec![];
+        let mut lab = vec![];
+        for i in 0..50 {
+            raw.push(0.15 + 0.002 * i as f32);
+            lab.push(true);
+            raw.push(0.002 * (i % 10) as f32);
+            lab.push(false);
+        }
+        let cal = fit_logistic(&raw, &lab).unwrap();
+        let Calibration::Logistic { a, .. } = cal else {
+            panic!("not logistic")
+        };
+        assert!(a > 0.0 && a.is_finite());
+        let out = cal.apply(&raw);
+        let pos: Vec<f32> = out
+            .iter()
+            .zip(&lab)
+            .filter(|(_, &l)| l)
+            .map(|(s, _)| *s)
+            .collect();
+        let neg: Vec<f32> = out
+            .iter()
+            .zip(&lab)
+            .filter(|(_, &l)| !l)
+            .map(|(s, _)| *s)
+            .collect();
+        let mp = pos.iter().sum::<f32>() / pos.len() as f32;
+        let mn = neg.iter().sum::<f32>() / neg.len() as f32;
+        assert!(mp > 0.9 && mn < 0.1, "{mp} {mn}");
+        // Monotone.
+        let o = cal.apply(&[0.0, 0.05, 0.1, 0.2]);
+        assert!(o.windows(2).all(|w| w[0] <= w[1]));
+    }
+
+    #[test]
+    fn logistic_fit_recovers_overlapping_classes() {
+        // Labels drawn as y = [s > 0.5] with overlap noise; slope must be positive, centre near 0.5.
+        let raw: Vec<f32> = (0..200).map(|i| i as f32 / 200.0).collect();
+        let lab: Vec<bool> = raw
+            .iter()
+            .enumerate()
+            .map(|(i, &s)| if i % 7 == 0 { s < 0.5 } else { s > 0.5 })
+            .collect();
+        let Some(Calibration::Logistic { a, b }) = fit_logistic(&raw, &lab) else {
+            panic!()
+        };
+        let centre = -b / a;
+        assert!(
+            a > 0.0 && (centre - 0.5).abs() < 0.05,
+            "a {a} centre {centre}"
+        );
+        assert!(fit_logistic(&raw, &vec![true; 200]).is_none());
+    }
+}

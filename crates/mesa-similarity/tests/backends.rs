@@ -1,0 +1,407 @@
+//! Backend behaviour with the training-free random-projection stand-in backbone (always runs)
+//! and with XFeat + the shipped head (runs when the weights exist, skipped loudly otherwise).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, ImageSide, RgbImage};
+use mesa_similarity::data::pair_from_homography;
+use mesa_similarity::geometry::Homography;
+use mesa_similarity::{
+    AreaImageConfig, Calibration, CoverageConfig, CoverageSimilarity, DescriptorSimilarity,
+    FeatureMode, GrayImage, LearnedModel, LearnedSimilarity, RandomProjectionBackbone,
+    SimilarityError,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tch::Device;
+
+/// Smooth random texture: a sum of random-phase sinusoids plus blobs, deterministic from `seed`.
+fn texture(seed: u64, w: u32, h: u32) -> RgbImage {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let waves: Vec<(f32, f32, f32, f32)> = (0..24)
+        .map(|_| {
+            (
+                rng.random_range(0.02..0.35),
+                rng.random_range(-1.0..1.0f32),
+                rng.random_range(0.0..6.28),
+                rng.random_range(0.2..1.0),
+            )
+        })
+        .collect();
+    let mut data = Vec::with_capacity((w * h * 3) as usize);
+    for y in 0..h {
+        for x in 0..w {
+            let mut v = 0.0;
+            for &(f, dir, ph, a) in &waves {
+                let (c, s) = (dir.cos(), dir.sin());
+                v += a * ((x as f32 * c + y as f32 * s) * f + ph).sin();
+            }
+            let b = (128.0 + 25.0 * v).clamp(0.0, 255.0) as u8;
+            data.extend([b, b, b]);
+        }
+    }
+    RgbImage::from_raw(w, h, data).unwrap()
+}
+
+fn noise(seed: u64, w: u32, h: u32) -> RgbImage {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let data = (0..w * h).flat_map(|_| {
+        let b: u8 = rng.random();
+        [b, b, b]
+    });
+    RgbImage::from_raw(w, h, data.collect()).unwrap()
+}
+
+fn pair_refs(b0: BoxF, b1: BoxF, node: usize) -> (AreaImageRef, AreaImageRef) {
+    (
+        AreaImageRef {
+            side: ImageSide::First,
+            node,
+            box_in_graph: b0,
+        },
+        AreaImageRef {
+            side: ImageSide::Second,
+            node,
+            box_in_graph: b1,
+        },
+    )
+}
+
+#[test]
+fn coverage_is_one_for_identical_areas_and_near_zero_for_noise() {
+    let img = texture(1, 320, 240);
+    let bb = RandomProjectionBackbone::new(3, 64);
+    let area = AreaImageConfig {
+        area_px: 128,
+        spread: 1.0,
+    };
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        area,
+        FeatureMode::PerArea,
+        CoverageConfig::default(),
+    )
+    .unwrap();
+    let b = BoxF::new(20.0, 10.0, 260.0, 200.0);
+    let s = cov.score(&[pair_refs(b, b, 0)]).unwrap();
+    assert!((s[0] - 1.0).abs() < 1e-6, "identical areas: {}", s[0]);
+
+    let (n0, n1) = (noise(5, 320, 240), noise(6, 320, 240));
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &n0,
+        &n1,
+        area,
+        FeatureMode::PerArea,
+        CoverageConfig::default(),
+    )
+    .unwrap();
+    let s = cov.score(&[pair_refs(b, b, 0)]).unwrap();
+    assert!(s[0] < 0.02, "unrelated noise: {}", s[0]);
+}
+
+#[test]
+fn batching_and_caching_give_the_same_scores_as_one_by_one() {
+    let img0 = texture(2, 320, 240);
+    let img1 = texture(3, 320, 240);
+    let bb = RandomProjectionBackbone::new(4, 64);
+    let area = AreaImageConfig {
+        area_px: 64,
+        spread: 1.2,
+    };
+    let boxes = [
+        BoxF::new(0.0, 0.0, 100.0, 80.0),
+        BoxF::new(50.0, 40.0, 300.0, 230.0),
+        BoxF::new(120.0, 10.0, 200.0, 120.0),
+    ];
+    let pairs: Vec<_> = (0..3)
+        .flat_map(|i| (0..3).map(move |j| (i, j)))
+        .map(|(i, j)| {
+            (
+                AreaImageRef {
+                    side: ImageSide::First,
+                    node: i,
+                    box_in_graph: boxes[i],
+                },
+                AreaImageRef {
+                    side: ImageSide::Second,
+                    node: j,
+                    box_in_graph: boxes[j],
+                },
+            )
+        })
+        .collect();
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &img0,
+        &img1,
+        area,
+        FeatureMode::PerArea,
+        CoverageConfig {
+            min_cosine: 0.3,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let batched = cov.score(&pairs).unwrap();
+    assert_eq!(
+        cov.features().backbone_passes(),
+        6,
+        "3 areas per side, each passed once"
+    );
+    let mut des = DescriptorSimilarity::new(
+        &bb,
+        &img0,
+        &img1,
+        area,
+        FeatureMode::PerArea,
+        Calibration::Identity,
+    )
+    .unwrap();
+    let dbatched = des.score(&pairs).unwrap();
+    for (k, p) in pairs.iter().enumerate() {
+        let mut c1 = CoverageSimilarity::new(
+            &bb,
+            &img0,
+            &img1,
+            area,
+            FeatureMode::PerArea,
+            CoverageConfig {
+                min_cosine: 0.3,
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        assert!((c1.score(std::slice::from_ref(p)).unwrap()[0] - batched[k]).abs() < 1e-6);
+        let mut d1 = DescriptorSimilarity::new(
+            &bb,
+            &img0,
+            &img1,
+            area,
+            FeatureMode::PerArea,
+            Calibration::Identity,
+        )
+        .unwrap();
+        assert!((d1.score(std::slice::from_ref(p)).unwrap()[0] - dbatched[k]).abs() < 1e-5);
+    }
+    assert!(batched
+        .iter()
+        .chain(&dbatched)
+        .all(|s| (0.0..=1.0).contains(s)));
+}
+
+#[test]
+fn shared_map_features_match_per_area_features_on_aligned_boxes() {
+    // A box whose crop maps 1:1 onto the area image (128 px → 128 px) and sits on the 8-px grid
+    // gives the same patches either way, up to the backbone's context at the crop border; with
+    // the purely local random-projection backbone they are identical.
+    let img = texture(4, 256, 192);
+    let bb = RandomProjectionBackbone::new(5, 64);
+    let area = AreaImageConfig {
+        area_px: 128,
+        spread: 1.0,
+    };
+    let b = BoxF::new(64.0, 32.0, 192.0, 160.0);
+    let r = pair_refs(b, b, 0);
+    let mut per = DescriptorSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        area,
+        FeatureMode::PerArea,
+        Calibration::Identity,
+    )
+    .unwrap();
+    let mut shared = DescriptorSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        area,
+        FeatureMode::SharedMap,
+        Calibration::Identity,
+    )
+    .unwrap();
+    let a = per.score(&[r]).unwrap()[0];
+    let s = shared.score(&[r]).unwrap()[0];
+    assert!((a - 1.0).abs() < 1e-5 && (s - 1.0).abs() < 1e-5);
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        area,
+        FeatureMode::SharedMap,
+        CoverageConfig::default(),
+    )
+    .unwrap();
+    assert!((cov.score(&[r]).unwrap()[0] - 1.0).abs() < 1e-6);
+    assert_eq!(cov.features().backbone_passes(), 2, "one pass per image");
+}
+
+#[test]
+fn bad_boxes_and_sides_are_typed_errors() {
+    let img = texture(5, 128, 96);
+    let bb = RandomProjectionBackbone::new(6, 64);
+    let area = AreaImageConfig {
+        area_px: 64,
+        spread: 1.0,
+    };
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        area,
+        FeatureMode::PerArea,
+        CoverageConfig::default(),
+    )
+    .unwrap();
+    let bad = BoxF::new(f32::NAN, 0.0, 10.0, 10.0);
+    assert!(cov.raw_scores(&[pair_refs(bad, bad, 0)]).is_err());
+    let swapped = (
+        pair_refs(
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+            1,
+        )
+        .1,
+        pair_refs(
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+            1,
+        )
+        .0,
+    );
+    assert!(matches!(
+        cov.raw_scores(&[swapped]),
+        Err(SimilarityError::BadParameter { .. })
+    ));
+    assert!(CoverageSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        AreaImageConfig {
+            area_px: 100,
+            spread: 1.0
+        },
+        FeatureMode::PerArea,
+        CoverageConfig::default()
+    )
+    .is_err());
+}
+
+#[test]
+fn missing_weights_name_the_file() {
+    let dir = std::env::temp_dir().join(format!("mesa-sim-missing-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    match LearnedModel::load(&dir, Device::Cpu) {
+        Err(SimilarityError::WeightsMissing { path }) => assert_eq!(path, dir.join("card.json")),
+        other => panic!("expected WeightsMissing, got {other:?}"),
+    }
+    // Card present, weights absent → the weights file is named.
+    let card =
+        mesa_similarity::model::blank_card("xfeat", AreaImageConfig::default(), Default::default());
+    card.save(&dir).unwrap();
+    match LearnedModel::load(&dir, Device::Cpu) {
+        Err(e @ SimilarityError::WeightsMissing { .. }) => {
+            assert!(e.to_string().contains("head.safetensors"), "{e}")
+        }
+        other => panic!("expected WeightsMissing, got {other:?}"),
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn save_load_round_trip_gives_identical_scores() {
+    tch::manual_seed(9);
+    let card = mesa_similarity::model::blank_card(
+        "random-projection",
+        AreaImageConfig {
+            area_px: 64,
+            spread: 1.0,
+        },
+        mesa_similarity::HeadConfig {
+            d_model: 16,
+            n_heads: 2,
+            ..Default::default()
+        },
+    );
+    let model = LearnedModel::new(card, Device::Cpu);
+    let dir = std::env::temp_dir().join(format!("mesa-sim-rt-{}", std::process::id()));
+    model.save(&dir).unwrap();
+    let loaded = LearnedModel::load(&dir, Device::Cpu).unwrap();
+    let img0 = texture(7, 160, 120);
+    let img1 = texture(8, 160, 120);
+    let bb = RandomProjectionBackbone::new(1, 64);
+    let refs = [pair_refs(
+        BoxF::new(0.0, 0.0, 100.0, 100.0),
+        BoxF::new(30.0, 10.0, 150.0, 110.0),
+        0,
+    )];
+    let a = LearnedSimilarity::new(&bb, Arc::new(model), &img0, &img1, FeatureMode::PerArea)
+        .unwrap()
+        .raw_scores(&refs)
+        .unwrap();
+    let b = LearnedSimilarity::new(&bb, Arc::new(loaded), &img0, &img1, FeatureMode::PerArea)
+        .unwrap()
+        .raw_scores(&refs)
+        .unwrap();
+    assert_eq!(a, b);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+fn repo_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+/// The shipped head on XFeat scores a drawn homography pair's true counterpart above a
+/// non-overlapping area, with calibrated scores in [0, 1].
+#[test]
+fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
+    let model_dir = repo_root().join("models/similarity-v1");
+    let weights = repo_root().join("weights/xfeat.safetensors");
+    if !weights.exists() || !model_dir.join("head.safetensors").exists() {
+        eprintln!(
+            "SKIPPED: {} or {} missing (run `cargo xtask setup`)",
+            weights.display(),
+            model_dir.display()
+        );
+        return;
+    }
+    let xfeat = mesa_similarity::xfeat::load(&weights, Device::Cpu).unwrap();
+    let model = Arc::new(LearnedModel::load(&model_dir, Device::Cpu).unwrap());
+    // A textured image and its warp by a known homography (rotation + perspective).
+    let img0 = texture(11, 640, 480);
+    let g0 = GrayImage::from_rgb(&img0);
+    let h = Homography::from_four_points(
+        [(0.0, 0.0), (640.0, 0.0), (640.0, 480.0), (0.0, 480.0)],
+        [(40.0, 20.0), (610.0, -10.0), (660.0, 470.0), (-20.0, 500.0)],
+    )
+    .unwrap();
+    let g1 = g0.warped(&h, g0.size, 0.0).unwrap();
+    let pair = mesa_similarity::eval::EvalPair::from_geometry(pair_from_homography(
+        "test".into(),
+        g0,
+        g1,
+        &h,
+    ));
+    let box0 = BoxF::new(100.0, 80.0, 300.0, 260.0);
+    let box1 = mesa_similarity::data::counterpart_box(&pair.geometry.field01, &box0, 0.5).unwrap();
+    let far = BoxF::new(420.0, 300.0, 620.0, 470.0);
+    let (_, _, ov) = mesa_similarity::data::label_box_pair(
+        &pair.geometry,
+        &box0,
+        &far,
+        &AreaImageConfig::default(),
+    );
+    assert!(ov < 0.01);
+    let mut sim =
+        LearnedSimilarity::new(&xfeat, model, &pair.rgb0, &pair.rgb1, FeatureMode::PerArea)
+            .unwrap();
+    let s = sim
+        .score(&[pair_refs(box0, box1, 0), pair_refs(box0, far, 1)])
+        .unwrap();
+    assert!(s.iter().all(|x| (0.0..=1.0).contains(x)));
+    assert!(s[0] > s[1] + 0.3, "true {} vs disjoint {}", s[0], s[1]);
+}
