@@ -162,7 +162,7 @@ pub(crate) fn components(
     let mut label_of_root = vec![u32::MAX; runs.len()];
     let mut boxes: Vec<PixelBox> = Vec::new();
     let mut run_label = Vec::with_capacity(runs.len());
-    for i in 0..runs.len() {
+    for (i, run) in runs.iter().enumerate() {
         let r = find(&mut parent, i as u32) as usize;
         if label_of_root[r] == u32::MAX {
             label_of_root[r] = boxes.len() as u32;
@@ -175,7 +175,6 @@ pub(crate) fn components(
         }
         let l = label_of_root[r];
         run_label.push(l);
-        let run = runs[i];
         let b = &mut boxes[l as usize];
         b.x0 = b.x0.min(run.start);
         b.x1 = b.x1.max(run.end);
