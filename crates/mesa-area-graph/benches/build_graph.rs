@@ -71,12 +71,12 @@ fn bench(c: &mut Criterion) {
     c.bench_function("area_graph_100_random_masks", |b| {
         b.iter(|| AreaGraph::build(std::hint::black_box(&masks), &config))
     });
-    let no_masks = AreaGraphConfig {
-        keep_masks: false,
+    let keep = AreaGraphConfig {
+        keep_masks: true,
         ..config.clone()
     };
-    c.bench_function("area_graph_100_random_masks_no_kept_masks", |b| {
-        b.iter(|| AreaGraph::build(std::hint::black_box(&masks), &no_masks))
+    c.bench_function("area_graph_100_random_masks_keep_masks", |b| {
+        b.iter(|| AreaGraph::build(std::hint::black_box(&masks), &keep))
     });
 }
 
