@@ -1,13 +1,103 @@
-//! `mesa features` (placeholder until its issue fills it).
+//! `mesa features`: XFeat keypoints and descriptors of one image.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use mesa_core::RgbImage;
+use mesa_xfeat::tch::Device;
+use mesa_xfeat::XFeat;
+use serde::Serialize;
 
 /// Arguments of `mesa features`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input file.
-    pub input: std::path::PathBuf,
+    /// Input image (PNG or JPEG).
+    pub image: PathBuf,
+    /// Number of keypoints to keep (best scores first).
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K)]
+    pub top_k: usize,
+    /// Output JSON: {"keypoints": [[x, y, score], …], "descriptors": [[64 floats], …], "width", "height"}.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+/// Options shared by the XFeat commands.
+#[derive(clap::Args, Debug)]
+pub struct NetArgs {
+    /// XFeat weights (safetensors). Default: $MESA_WEIGHTS_DIR/xfeat.safetensors, else
+    /// <project>/weights/xfeat.safetensors (made by `cargo xtask setup`).
+    #[arg(long)]
+    pub weights: Option<PathBuf>,
+    /// CPU threads for libtorch (default: all cores).
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Run on the GPU when one is available.
+    #[arg(long)]
+    pub cuda: bool,
+}
+
+impl NetArgs {
+    /// Loads XFeat as asked.
+    pub(crate) fn load(&self) -> anyhow::Result<XFeat> {
+        let threads = self
+            .threads
+            .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        mesa_xfeat::set_cpu_threads(threads);
+        let device = if self.cuda {
+            Device::cuda_if_available()
+        } else {
+            Device::Cpu
+        };
+        Ok(XFeat::load(self.weights.as_deref(), device)?)
+    }
+}
+
+/// Reads a PNG/JPEG as RGB8.
+pub(crate) fn load_rgb(path: &Path) -> anyhow::Result<RgbImage> {
+    let img = image::open(path)
+        .with_context(|| format!("cannot read image {}", path.display()))?
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    Ok(RgbImage::from_raw(w, h, img.into_raw())?)
+}
+
+/// Writes `value` as JSON to `path`.
+pub(crate) fn write_json<T: Serialize>(path: &Path, value: &T) -> anyhow::Result<()> {
+    let file =
+        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+    let mut w = std::io::BufWriter::new(file);
+    serde_json::to_writer(&mut w, value).with_context(|| format!("writing {}", path.display()))?;
+    std::io::Write::flush(&mut w).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+#[derive(Serialize)]
+struct FeaturesJson {
+    keypoints: Vec<[f32; 3]>,
+    descriptors: Vec<Vec<f32>>,
+    width: u32,
+    height: u32,
 }
 
 /// Runs `mesa features`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("mesa features is not built yet ({})", args.input.display())
+    let image = load_rgb(&args.image)?;
+    let xfeat = args.net.load()?;
+    let f = xfeat.detect_and_compute(&image, args.top_k)?;
+    let json = FeaturesJson {
+        keypoints: f
+            .keypoints
+            .iter()
+            .zip(&f.scores)
+            .map(|(p, &s)| [p[0], p[1], s])
+            .collect(),
+        descriptors: f.descriptor_rows()?.iter().map(|r| r.to_vec()).collect(),
+        width: image.width(),
+        height: image.height(),
+    };
+    write_json(&args.out, &json)?;
+    tracing::info!(keypoints = json.keypoints.len(), out = %args.out.display(), "features written");
+    Ok(())
 }

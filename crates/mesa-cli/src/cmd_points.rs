@@ -1,13 +1,57 @@
-//! `mesa points` (placeholder until its issue fills it).
+//! `mesa points`: full-image XFeat point matching (the plain-XFeat baseline).
+
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+use crate::cmd_features::{load_rgb, write_json, NetArgs};
 
 /// Arguments of `mesa points`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Input file.
-    pub input: std::path::PathBuf,
+    /// First image (PNG or JPEG).
+    pub image0: PathBuf,
+    /// Second image.
+    pub image1: PathBuf,
+    /// Keypoints per image.
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K)]
+    pub top_k: usize,
+    /// Cosine threshold of the mutual-nearest-neighbour test (≤ 0: off, the package's
+    /// `match_xfeat` default).
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
+    pub min_cossim: f32,
+    /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …]} in image pixels.
+    #[arg(long)]
+    pub out: PathBuf,
+    #[command(flatten)]
+    pub net: NetArgs,
+}
+
+#[derive(Serialize)]
+struct PointsJson {
+    correspondences: Vec<[f32; 5]>,
 }
 
 /// Runs `mesa points`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("mesa points is not built yet ({})", args.input.display())
+    let img0 = load_rgb(&args.image0)?;
+    let img1 = load_rgb(&args.image1)?;
+    let xfeat = args.net.load()?;
+    let f0 = xfeat.detect_and_compute(&img0, args.top_k)?;
+    let f1 = xfeat.detect_and_compute(&img1, args.top_k)?;
+    let matches = mesa_xfeat::match_mnn(&f0, &f1, args.min_cossim)?;
+    let json = PointsJson {
+        correspondences: matches
+            .iter()
+            .map(|m| [m.x0, m.y0, m.x1, m.y1, m.score])
+            .collect(),
+    };
+    write_json(&args.out, &json)?;
+    tracing::info!(
+        keypoints0 = f0.len(),
+        keypoints1 = f1.len(),
+        matches = json.correspondences.len(),
+        "points written"
+    );
+    Ok(())
 }

@@ -22,7 +22,9 @@ fn bench(c: &mut Criterion) {
     ] {
         let xfeat = XFeat::load_with(None, Device::Cpu, mode).expect("weights");
         let mut g = c.benchmark_group(format!("xfeat_{label}"));
-        g.sample_size(20);
+        g.sample_size(15)
+            .warm_up_time(std::time::Duration::from_secs(1))
+            .measurement_time(std::time::Duration::from_secs(4));
         for (w, h) in [(640u32, 480u32), (320, 320)] {
             let img = synthetic::draw(w, h, 0, 0);
             let x = xfeat.images_tensor(&[&img]).unwrap();

@@ -1,0 +1,164 @@
+//! `mesa features` and `mesa points` end to end (the binary), including the Oxford boat done
+//! check when `$MESA_DATA_DIR` is set.
+#![cfg(feature = "torch")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn mesa() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mesa"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli_xfeat");
+    std::fs::create_dir_all(&d).unwrap();
+    d.join(name)
+}
+
+fn weights_or_skip() -> bool {
+    let p = mesa_xfeat::resolve_weights_path(None);
+    if !p.exists() {
+        eprintln!(
+            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
+            p.display()
+        );
+    }
+    p.exists()
+}
+
+fn write_png(path: &Path, img: &mesa_core::RgbImage) {
+    image::RgbImage::from_raw(img.width(), img.height(), img.as_raw().to_vec())
+        .unwrap()
+        .save(path)
+        .unwrap();
+}
+
+#[test]
+fn missing_image_is_exit_2_naming_the_file() {
+    let out = tmp("never.json");
+    let o = mesa()
+        .args(["features", "/nonexistent/picture.png", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("/nonexistent/picture.png"), "{err}");
+}
+
+#[test]
+fn missing_weights_is_exit_2_naming_the_file() {
+    let png = tmp("small.png");
+    write_png(&png, &mesa_xfeat::synthetic::draw(64, 64, 0, 0));
+    let o = mesa()
+        .arg("points")
+        .arg(&png)
+        .arg(&png)
+        .args(["--weights", "/nonexistent/xfeat.safetensors", "--out"])
+        .arg(tmp("never2.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("/nonexistent/xfeat.safetensors") && err.contains("cargo xtask setup"),
+        "{err}"
+    );
+}
+
+#[test]
+fn features_json_has_the_documented_shape() {
+    if !weights_or_skip() {
+        return;
+    }
+    let png = tmp("synthetic.png");
+    write_png(&png, &mesa_xfeat::synthetic::draw(200, 150, 0, 0));
+    let out = tmp("features.json");
+    let o = mesa()
+        .arg("features")
+        .arg(&png)
+        .args(["--top-k", "100", "--threads", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(v["width"], 200);
+    assert_eq!(v["height"], 150);
+    let kps = v["keypoints"].as_array().unwrap();
+    let desc = v["descriptors"].as_array().unwrap();
+    assert!(
+        !kps.is_empty() && kps.len() <= 100,
+        "{} keypoints",
+        kps.len()
+    );
+    assert_eq!(kps.len(), desc.len());
+    let mut last = f64::INFINITY;
+    for (k, d) in kps.iter().zip(desc) {
+        let k = k.as_array().unwrap();
+        assert_eq!(k.len(), 3);
+        let (x, y, s) = (
+            k[0].as_f64().unwrap(),
+            k[1].as_f64().unwrap(),
+            k[2].as_f64().unwrap(),
+        );
+        assert!((0.0..200.0).contains(&x) && (0.0..150.0).contains(&y) && s > 0.0 && s <= last);
+        last = s;
+        let d = d.as_array().unwrap();
+        assert_eq!(d.len(), 64);
+        let n: f64 = d.iter().map(|v| v.as_f64().unwrap().powi(2)).sum();
+        assert!((n - 1.0).abs() < 1e-4, "descriptor norm² {n}");
+    }
+}
+
+#[test]
+fn points_on_oxford_boat_match_the_ground_truth() {
+    let Some(dir) = std::env::var_os("MESA_DATA_DIR") else {
+        eprintln!("SKIPPED: MESA_DATA_DIR unset");
+        return;
+    };
+    if !weights_or_skip() {
+        return;
+    }
+    let dir = PathBuf::from(dir).join("oxford-boat");
+    let out = tmp("boat_points.json");
+    let o = mesa()
+        .arg("points")
+        .arg(dir.join("img1.png"))
+        .arg(dir.join("img2.png"))
+        .args(["--top-k", "4096", "--threads", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let h: Vec<f64> = std::fs::read_to_string(dir.join("H1to2.txt"))
+        .unwrap()
+        .split_whitespace()
+        .map(|s| s.parse().unwrap())
+        .collect();
+    assert_eq!(h.len(), 9);
+    let corr = v["correspondences"].as_array().unwrap();
+    let good = corr
+        .iter()
+        .filter(|c| {
+            let c: Vec<f64> = c
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let w = h[6] * c[0] + h[7] * c[1] + h[8];
+            let u = (h[0] * c[0] + h[1] * c[1] + h[2]) / w;
+            let v = (h[3] * c[0] + h[4] * c[1] + h[5]) / w;
+            ((u - c[2]).powi(2) + (v - c[3]).powi(2)).sqrt() <= 3.0
+        })
+        .count();
+    let ratio = good as f64 / corr.len().max(1) as f64;
+    eprintln!(
+        "mesa points boat: {} matches, {:.1} % within 3 px",
+        corr.len(),
+        100.0 * ratio
+    );
+    assert!(corr.len() >= 2000 && ratio >= 0.65);
+}
