@@ -5,7 +5,7 @@ use mesa_core::{Masks, RgbImage, Size};
 /// A distinct colour for mask number `i` (golden-angle hues, alternating brightness).
 pub fn mask_colour(i: usize) -> [u8; 3] {
     let hue = (i as f64 * 137.507_764) % 360.0;
-    let (s, v) = if i % 2 == 0 {
+    let (s, v) = if i.is_multiple_of(2) {
         (0.85, 1.0)
     } else {
         (0.65, 0.85)
