@@ -304,6 +304,13 @@ pub fn triangulate_dlt(r: &Mat3, t: &[f64; 3], p: &NormalisedPair) -> [f64; 4] {
         std::array::from_fn(|k| p[2] * p1[2][k] - p1[0][k]),
         std::array::from_fn(|k| p[3] * p1[2][k] - p1[1][k]),
     ];
+    // Smallest right singular vector of A itself (as OpenCV), not of AᵀA: far points (w ≈ 0)
+    // keep the sign of w.
+    let a = faer::Mat::<f64>::from_fn(4, 4, |i, j| rows[i][j]);
+    if let Ok(svd) = a.svd() {
+        let v = svd.V();
+        return [v[(0, 3)], v[(1, 3)], v[(2, 3)], v[(3, 3)]];
+    }
     let ata: [[f64; 4]; 4] =
         std::array::from_fn(|i| std::array::from_fn(|j| (0..4).map(|k| rows[k][i] * rows[k][j]).sum()));
     smallest_eigenvector_sym4(ata)

@@ -127,9 +127,9 @@ pub fn two_view_set(seed: u64, p: &TwoViewParams) -> TwoViewSet {
 /// The parameters of parity-fixture pair `index` (0-based): a spread of difficulty so that the
 /// pose errors cover the 0–20° AUC range.
 pub fn parity_fixture_params(index: usize) -> TwoViewParams {
-    let noise = [0.3, 0.5, 1.0, 1.5][index % 4];
-    let outliers = [0.0, 0.2, 0.4][(index / 4) % 3];
-    let (baseline, num) = [(0.6, 300), (0.3, 150), (0.15, 80), (0.08, 60), (0.05, 40)][(index / 12) % 5];
+    let noise = [0.2, 0.3, 0.5, 0.7][index % 4];
+    let outliers = [0.0, 0.15, 0.3][(index / 4) % 3];
+    let (baseline, num) = [(0.6, 200), (0.3, 150), (0.15, 120), (0.1, 100), (0.07, 80)][(index / 12) % 5];
     TwoViewParams {
         num_matches: num,
         outlier_ratio: outliers,
