@@ -28,12 +28,20 @@ pub fn parse_errors(text: &str) -> Result<Vec<f64>, (usize, String)> {
         }
         let tok: Vec<&str> = line.split_whitespace().collect();
         if tok.len() != 3 {
-            return Err((i + 1, format!("expected `name R_err t_err`, found {} fields", tok.len())));
+            return Err((
+                i + 1,
+                format!("expected `name R_err t_err`, found {} fields", tok.len()),
+            ));
         }
         let num = |s: &str| -> Result<f64, (usize, String)> {
-            let v: f64 = s.parse().map_err(|_| (i + 1, format!("not a number: {s:?}")))?;
+            let v: f64 = s
+                .parse()
+                .map_err(|_| (i + 1, format!("not a number: {s:?}")))?;
             if v.is_nan() || v < 0.0 {
-                return Err((i + 1, format!("error must be a non-negative number of degrees: {s:?}")));
+                return Err((
+                    i + 1,
+                    format!("error must be a non-negative number of degrees: {s:?}"),
+                ));
             }
             Ok(v)
         };
@@ -51,7 +59,8 @@ pub fn format_auc(auc: &mesa_eval::PoseAuc) -> String {
 
 /// Runs `cargo xtask auc`; returns the process exit code.
 pub fn run(args: Args) -> anyhow::Result<u8> {
-    let text = std::fs::read_to_string(&args.file).with_context(|| format!("reading {}", args.file.display()))?;
+    let text = std::fs::read_to_string(&args.file)
+        .with_context(|| format!("reading {}", args.file.display()))?;
     match parse_errors(&text) {
         Ok(errors) => {
             if errors.is_empty() {

@@ -6,7 +6,9 @@
 //!     --output crates/mesa-eval/tests/fixtures/opencv_pose_errors.txt
 //! ```
 fn main() -> std::io::Result<()> {
-    let out = std::env::args().nth(1).unwrap_or_else(|| "pose_pairs.json".into());
+    let out = std::env::args()
+        .nth(1)
+        .unwrap_or_else(|| "pose_pairs.json".into());
     let sets = mesa_eval::synthetic::parity_fixture_sets();
     std::fs::write(&out, mesa_eval::synthetic::oracle_json(&sets))?;
     eprintln!("wrote {} pairs to {out}", sets.len());

@@ -104,7 +104,10 @@ pub fn aor(gt: &dyn GtGeometry, box0_in_image0: &BoxF, box1_in_image1: &BoxF) ->
     let Some(warped1_in_image0) = warp_box(gt, box1_in_image1, Direction::OneToZero) else {
         return AorResult::FAILED;
     };
-    let (wa0, wa1) = (warped0_in_image1.area() as f64, warped1_in_image0.area() as f64);
+    let (wa0, wa1) = (
+        warped0_in_image1.area() as f64,
+        warped1_in_image0.area() as f64,
+    );
     let (a0, a1) = (box0_in_image0.area() as f64, box1_in_image1.area() as f64);
     if wa0 <= 0.0 || wa1 <= 0.0 || a0 <= 0.0 || a1 <= 0.0 {
         return AorResult::FAILED;
@@ -140,7 +143,12 @@ pub fn union_area(boxes: &[BoxF], frame: Size) -> f64 {
     for w in xs.windows(2) {
         let (xa, xb) = (w[0], w[1]);
         spans.clear();
-        spans.extend(clipped.iter().filter(|b| b.x0 <= xa && b.x1 >= xb).map(|b| (b.y0, b.y1)));
+        spans.extend(
+            clipped
+                .iter()
+                .filter(|b| b.x0 <= xa && b.x1 >= xb)
+                .map(|b| (b.y0, b.y1)),
+        );
         spans.sort_by(|a, b| a.0.total_cmp(&b.0));
         let mut covered = 0.0f64;
         let mut cur: Option<(f32, f32)> = None;
@@ -247,7 +255,13 @@ pub struct AreaSummary {
 pub fn summarise_areas(pairs: &[AreaPairMetrics], amp_thresholds: &[f64]) -> AreaSummary {
     let all: Vec<&AorResult> = pairs.iter().flat_map(|p| p.aors.iter()).collect();
     let with: Vec<&AreaPairMetrics> = pairs.iter().filter(|p| p.num_matches > 0).collect();
-    let frac = |num: usize, den: usize| if den == 0 { 0.0 } else { num as f64 / den as f64 };
+    let frac = |num: usize, den: usize| {
+        if den == 0 {
+            0.0
+        } else {
+            num as f64 / den as f64
+        }
+    };
     let mean = |s: f64, den: usize| if den == 0 { 0.0 } else { s / den as f64 };
     AreaSummary {
         pairs: pairs.len(),
@@ -267,10 +281,18 @@ pub fn summarise_areas(pairs: &[AreaPairMetrics], amp_thresholds: &[f64]) -> Are
             .collect(),
         amp_per_pair_ref: amp_thresholds
             .iter()
-            .map(|&t| frac(with.iter().filter(|p| p.mean_aor_ref > t).count(), with.len()))
+            .map(|&t| {
+                frac(
+                    with.iter().filter(|p| p.mean_aor_ref > t).count(),
+                    with.len(),
+                )
+            })
             .collect(),
         area_num: mean(pairs.iter().map(|p| p.area_num).sum(), pairs.len()),
-        matches_per_pair: mean(pairs.iter().map(|p| p.num_matches as f64).sum(), pairs.len()),
+        matches_per_pair: mean(
+            pairs.iter().map(|p| p.num_matches as f64).sum(),
+            pairs.len(),
+        ),
         acr: mean(pairs.iter().map(|p| p.acr).sum(), pairs.len()),
     }
 }
@@ -291,7 +313,10 @@ mod tests {
         let g = hom(Mat3::IDENTITY);
         let b = BoxF::new(10.0, 20.0, 50.0, 60.0);
         let r = aor(&g, &b, &b);
-        assert!((r.aor - 1.0).abs() < 1e-6 && (r.aor_ref - 1.0).abs() < 1e-6, "{r:?}");
+        assert!(
+            (r.aor - 1.0).abs() < 1e-6 && (r.aor_ref - 1.0).abs() < 1e-6,
+            "{r:?}"
+        );
         // A disjoint box: 0.
         let r = aor(&g, &b, &BoxF::new(200.0, 200.0, 240.0, 240.0));
         assert_eq!(r.aor, 0.0);
@@ -304,8 +329,15 @@ mod tests {
         // box1 = [20,60)x[0,40): |warped0 ∩ box1| = 30·40 → r01 = 0.75.
         // warp(box1) = [10,50)x[0,40); ∩ box0 = [10,40) → 30·40/1600 = 0.75.
         let g = hom(Mat3([[1.0, 0.0, 10.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(&g, &BoxF::new(0.0, 0.0, 40.0, 40.0), &BoxF::new(20.0, 0.0, 60.0, 40.0));
-        assert!((r.r01 - 0.75).abs() < 1e-6 && (r.r10 - 0.75).abs() < 1e-6, "{r:?}");
+        let r = aor(
+            &g,
+            &BoxF::new(0.0, 0.0, 40.0, 40.0),
+            &BoxF::new(20.0, 0.0, 60.0, 40.0),
+        );
+        assert!(
+            (r.r01 - 0.75).abs() < 1e-6 && (r.r10 - 0.75).abs() < 1e-6,
+            "{r:?}"
+        );
         assert!((r.aor - 0.75).abs() < 1e-6 && (r.aor_ref - 0.75).abs() < 1e-6);
     }
 
@@ -315,7 +347,11 @@ mod tests {
         // r01 = 1 (ours), r01_ref = 1600/400 = 4; warp(box1) = [10,30)² = box0 → r10 = 1,
         // r10_ref = 400/1600 = 0.25. AOR = 1, aor_ref = 2.125.
         let g = hom(Mat3([[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(&g, &BoxF::new(10.0, 10.0, 30.0, 30.0), &BoxF::new(20.0, 20.0, 60.0, 60.0));
+        let r = aor(
+            &g,
+            &BoxF::new(10.0, 10.0, 30.0, 30.0),
+            &BoxF::new(20.0, 20.0, 60.0, 60.0),
+        );
         assert!((r.aor - 1.0).abs() < 1e-6, "{r:?}");
         assert!((r.aor_ref - 2.125).abs() < 1e-6, "{r:?}");
     }
@@ -324,7 +360,11 @@ mod tests {
     fn box_leaving_the_image_fails_or_shrinks() {
         // box0 near the right edge shifted out of image 1 by +390 px: all samples invalid → failed.
         let g = hom(Mat3([[1.0, 0.0, 390.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(&g, &BoxF::new(100.0, 0.0, 140.0, 40.0), &BoxF::new(0.0, 0.0, 40.0, 40.0));
+        let r = aor(
+            &g,
+            &BoxF::new(100.0, 0.0, 140.0, 40.0),
+            &BoxF::new(0.0, 0.0, 40.0, 40.0),
+        );
         assert!(r.failed && r.aor == 0.0);
     }
 
@@ -345,7 +385,15 @@ mod tests {
         let mk = |aors: &[f64]| AreaPairMetrics {
             aors: aors
                 .iter()
-                .map(|&a| AorResult { r01: a, r10: a, aor: a, r01_ref: a, r10_ref: a, aor_ref: a, failed: false })
+                .map(|&a| AorResult {
+                    r01: a,
+                    r10: a,
+                    aor: a,
+                    r01_ref: a,
+                    r10_ref: a,
+                    aor_ref: a,
+                    failed: false,
+                })
                 .collect(),
             num_matches: aors.len(),
             area_num: aors.len() as f64 / 2.0,
@@ -354,7 +402,10 @@ mod tests {
             acr: 0.5,
         };
         // pair A: 0.9, 0.9, 0.9, 0.1 (mean 0.7); pair B: 0.65 (mean 0.65); pair C: none.
-        let s = summarise_areas(&[mk(&[0.9, 0.9, 0.9, 0.1]), mk(&[0.65]), mk(&[])], &AMP_THRESHOLDS);
+        let s = summarise_areas(
+            &[mk(&[0.9, 0.9, 0.9, 0.1]), mk(&[0.65]), mk(&[])],
+            &AMP_THRESHOLDS,
+        );
         assert_eq!(s.matches, 5);
         assert_eq!(s.pairs_with_matches, 2);
         // per match: > 0.6: 4/5; > 0.7: 3/5; > 0.8: 3/5

@@ -130,7 +130,11 @@ mod tests {
                     }
                     let y = (i + 1) as f64 / n as f64;
                     if x <= e {
-                        return if e > px { py + (y - py) * (x - px) / (e - px) } else { y };
+                        return if e > px {
+                            py + (y - py) * (x - px) / (e - px)
+                        } else {
+                            y
+                        };
                     }
                     px = e;
                     py = y;
@@ -138,7 +142,10 @@ mod tests {
                 py
             };
             let m = 200_000;
-            let brute: f64 = (0..m).map(|k| recall_at((k as f64 + 0.5) * t / m as f64)).sum::<f64>() / m as f64;
+            let brute: f64 = (0..m)
+                .map(|k| recall_at((k as f64 + 0.5) * t / m as f64))
+                .sum::<f64>()
+                / m as f64;
             let ours = pose_auc(&errs, &[t])[0];
             assert!((brute - ours).abs() < 1e-4, "{brute} vs {ours}");
         }

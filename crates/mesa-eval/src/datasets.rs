@@ -88,7 +88,9 @@ impl EvalPair {
                 metres_per_unit,
             } => {
                 let (s0, s1) = self.image_sizes()?;
-                let missing = |what: &str| EvalError::Invalid(format!("pair {}: depth GT needs {what}", self.name));
+                let missing = |what: &str| {
+                    EvalError::Invalid(format!("pair {}: depth GT needs {what}", self.name))
+                };
                 let k0 = self.k0.ok_or_else(|| missing("K0"))?;
                 let k1 = self.k1.ok_or_else(|| missing("K1"))?;
                 let t = self.cam1_from_cam0.ok_or_else(|| missing("a pose"))?;
@@ -122,7 +124,11 @@ fn read_numbers(path: &Path, n: usize) -> Result<Vec<f64>, EvalError> {
         out.extend(parse_floats(path, i + 1, line)?);
     }
     if out.len() != n {
-        return Err(EvalError::parse(path, 0, format!("expected {n} numbers, found {}", out.len())));
+        return Err(EvalError::parse(
+            path,
+            0,
+            format!("expected {n} numbers, found {}", out.len()),
+        ));
     }
     if let Some(v) = out.iter().find(|v| !v.is_finite()) {
         return Err(EvalError::parse(path, 0, format!("non-finite value {v}")));
@@ -182,11 +188,17 @@ pub fn load_oxford(dir: &Path) -> Result<Vec<EvalPair>, EvalError> {
         if digits.is_empty() || !(tail == "p" || tail == ".txt" || tail.is_empty()) {
             continue;
         }
-        let n: u32 = digits.parse().map_err(|_| EvalError::parse(&path, 0, "bad frame number in the name"))?;
-        let image0 = find_image(dir, "img1")
-            .ok_or_else(|| EvalError::Layout { path: dir.to_path_buf(), message: "img1.* not found".into() })?;
-        let image1 = find_image(dir, &format!("img{n}"))
-            .ok_or_else(|| EvalError::Layout { path: dir.to_path_buf(), message: format!("img{n}.* not found") })?;
+        let n: u32 = digits
+            .parse()
+            .map_err(|_| EvalError::parse(&path, 0, "bad frame number in the name"))?;
+        let image0 = find_image(dir, "img1").ok_or_else(|| EvalError::Layout {
+            path: dir.to_path_buf(),
+            message: "img1.* not found".into(),
+        })?;
+        let image1 = find_image(dir, &format!("img{n}")).ok_or_else(|| EvalError::Layout {
+            path: dir.to_path_buf(),
+            message: format!("img{n}.* not found"),
+        })?;
         pairs.push(EvalPair {
             name: format!("{seq}_1_{n}"),
             image0,
@@ -219,15 +231,19 @@ pub fn load_hpatches(root: &Path) -> Result<Vec<EvalPair>, EvalError> {
         if !seq_dir.is_dir() || !(seq.starts_with("v_") || seq.starts_with("i_")) {
             continue;
         }
-        let image0 = find_image(&seq_dir, "1")
-            .ok_or_else(|| EvalError::Layout { path: seq_dir.clone(), message: "1.ppm not found".into() })?;
+        let image0 = find_image(&seq_dir, "1").ok_or_else(|| EvalError::Layout {
+            path: seq_dir.clone(),
+            message: "1.ppm not found".into(),
+        })?;
         for k in 2..=6 {
             let h = seq_dir.join(format!("H_1_{k}"));
             if !h.is_file() {
                 continue;
             }
-            let image1 = find_image(&seq_dir, &k.to_string())
-                .ok_or_else(|| EvalError::Layout { path: seq_dir.clone(), message: format!("{k}.ppm not found") })?;
+            let image1 = find_image(&seq_dir, &k.to_string()).ok_or_else(|| EvalError::Layout {
+                path: seq_dir.clone(),
+                message: format!("{k}.ppm not found"),
+            })?;
             pairs.push(EvalPair {
                 name: format!("{seq}_1_{k}"),
                 image0: image0.clone(),
@@ -270,7 +286,8 @@ pub fn load_homography_set(root: &Path) -> Result<Vec<EvalPair>, EvalError> {
     if pairs.is_empty() {
         return Err(EvalError::Layout {
             path: root.to_path_buf(),
-            message: "neither an Oxford (imgN + H1toNp) nor an HPatches (v_*/i_* + H_1_k) set".into(),
+            message: "neither an Oxford (imgN + H1toNp) nor an HPatches (v_*/i_* + H_1_k) set"
+                .into(),
         });
     }
     Ok(pairs)
@@ -280,7 +297,14 @@ pub fn load_homography_set(root: &Path) -> Result<Vec<EvalPair>, EvalError> {
 fn parse_pose_line(path: &Path, line_no: usize, line: &str) -> Result<RigidTransform, EvalError> {
     let v = parse_floats(path, line_no, line)?;
     if v.len() != 7 {
-        return Err(EvalError::parse(path, line_no, format!("expected `tx ty tz qx qy qz qw` (7 numbers), found {}", v.len())));
+        return Err(EvalError::parse(
+            path,
+            line_no,
+            format!(
+                "expected `tx ty tz qx qy qz qw` (7 numbers), found {}",
+                v.len()
+            ),
+        ));
     }
     if v.iter().any(|x| !x.is_finite()) {
         return Err(EvalError::parse(path, line_no, "non-finite pose value"));
@@ -307,7 +331,11 @@ pub struct RgbdSequence {
 
 impl RgbdSequence {
     /// Opens a sequence; `intrinsics = None` reads `intrinsics.txt` in the folder.
-    pub fn open(dir: &Path, intrinsics: Option<Intrinsics>, metres_per_unit: f64) -> Result<Self, EvalError> {
+    pub fn open(
+        dir: &Path,
+        intrinsics: Option<Intrinsics>,
+        metres_per_unit: f64,
+    ) -> Result<Self, EvalError> {
         let _span = tracing::info_span!("open_rgbd", dir = %dir.display()).entered();
         let intrinsics = match intrinsics {
             Some(k) => k,
@@ -390,7 +418,10 @@ fn scannet_depth_for(image: &Path) -> Option<PathBuf> {
     if color_dir.file_name()? != "color" {
         return None;
     }
-    let p = color_dir.parent()?.join("depth").join(format!("{}.png", image.file_stem()?.to_string_lossy()));
+    let p = color_dir
+        .parent()?
+        .join("depth")
+        .join(format!("{}.png", image.file_stem()?.to_string_lossy()));
     p.is_file().then_some(p)
 }
 
@@ -398,7 +429,10 @@ fn scannet_depth_for(image: &Path) -> Option<PathBuf> {
 /// (38 tokens; paths relative to `image_root`; K for the images as stored; T_0to1 = T_1←0).
 /// Depth GT is attached when `<scene>/depth/<stem>.png` exists next to `<scene>/color/<stem>.*`.
 /// Only `rot0 = rot1 = 0` is supported (ScanNet's).
-pub fn load_superglue_pairs(pairs_file: &Path, image_root: &Path) -> Result<Vec<EvalPair>, EvalError> {
+pub fn load_superglue_pairs(
+    pairs_file: &Path,
+    image_root: &Path,
+) -> Result<Vec<EvalPair>, EvalError> {
     let _span = tracing::info_span!("load_superglue_pairs", file = %pairs_file.display()).entered();
     let text = read_text(pairs_file)?;
     let mut pairs = Vec::new();
@@ -410,25 +444,45 @@ pub fn load_superglue_pairs(pairs_file: &Path, image_root: &Path) -> Result<Vec<
         }
         let tok: Vec<&str> = line.split_whitespace().collect();
         if tok.len() != 38 {
-            return Err(EvalError::parse(pairs_file, line_no, format!(
-                "expected 38 fields (path0 path1 rot0 rot1 K0[9] K1[9] T_0to1[16]), found {}", tok.len())));
+            return Err(EvalError::parse(
+                pairs_file,
+                line_no,
+                format!(
+                    "expected 38 fields (path0 path1 rot0 rot1 K0[9] K1[9] T_0to1[16]), found {}",
+                    tok.len()
+                ),
+            ));
         }
         let nums = parse_floats(pairs_file, line_no, &tok[2..].join(" "))?;
         if nums.iter().any(|v| !v.is_finite()) {
             return Err(EvalError::parse(pairs_file, line_no, "non-finite value"));
         }
         if nums[0] != 0.0 || nums[1] != 0.0 {
-            return Err(EvalError::parse(pairs_file, line_no, "EXIF rotations (rot0/rot1 ≠ 0) are not supported"));
+            return Err(EvalError::parse(
+                pairs_file,
+                line_no,
+                "EXIF rotations (rot0/rot1 ≠ 0) are not supported",
+            ));
         }
-        let k = |o: usize| Intrinsics::from_matrix(&Mat3::from_row_major(std::array::from_fn(|j| nums[o + j])));
+        let k = |o: usize| {
+            Intrinsics::from_matrix(&Mat3::from_row_major(std::array::from_fn(|j| nums[o + j])))
+        };
         let t: [f64; 16] = std::array::from_fn(|j| nums[20 + j]);
         let image0 = image_root.join(tok[0]);
         let image1 = image_root.join(tok[1]);
         let gt = match (scannet_depth_for(&image0), scannet_depth_for(&image1)) {
-            (Some(depth0), Some(depth1)) => GtSpec::Depth { depth0, depth1, metres_per_unit: 0.001 },
+            (Some(depth0), Some(depth1)) => GtSpec::Depth {
+                depth0,
+                depth1,
+                metres_per_unit: 0.001,
+            },
             _ => GtSpec::None,
         };
-        let stem = |p: &str| p.replace(['/', '\\'], "_").rsplit_once('.').map_or(p.to_string(), |s| s.0.to_string());
+        let stem = |p: &str| {
+            p.replace(['/', '\\'], "_")
+                .rsplit_once('.')
+                .map_or(p.to_string(), |s| s.0.to_string())
+        };
         pairs.push(EvalPair {
             name: format!("{}__{}", stem(tok[0]), stem(tok[1])),
             image0,
@@ -473,7 +527,9 @@ impl ScanNetScene {
     }
     /// The camera-to-world pose of a frame (typed error for ScanNet's `-inf` invalid poses).
     pub fn world_from_camera(&self, id: u32) -> Result<RigidTransform, EvalError> {
-        Ok(RigidTransform::from_matrix4(&read_matrix4(&self.dir.join("pose").join(format!("{id}.txt")))?))
+        Ok(RigidTransform::from_matrix4(&read_matrix4(
+            &self.dir.join("pose").join(format!("{id}.txt")),
+        )?))
     }
     /// The pair `id0 → id1`.
     pub fn pair(&self, id0: u32, id1: u32) -> Result<EvalPair, EvalError> {
@@ -485,11 +541,21 @@ impl ScanNetScene {
             })
         };
         let (image0, image1) = (need(id0)?, need(id1)?);
-        let t = RigidTransform::relative_from_camera_to_world(&self.world_from_camera(id0)?, &self.world_from_camera(id1)?);
+        let t = RigidTransform::relative_from_camera_to_world(
+            &self.world_from_camera(id0)?,
+            &self.world_from_camera(id1)?,
+        );
         let depth = self.dir.join("depth");
-        let (d0, d1) = (depth.join(format!("{id0}.png")), depth.join(format!("{id1}.png")));
+        let (d0, d1) = (
+            depth.join(format!("{id0}.png")),
+            depth.join(format!("{id1}.png")),
+        );
         let gt = if d0.is_file() && d1.is_file() {
-            GtSpec::Depth { depth0: d0, depth1: d1, metres_per_unit: 0.001 }
+            GtSpec::Depth {
+                depth0: d0,
+                depth1: d1,
+                metres_per_unit: 0.001,
+            }
         } else {
             GtSpec::None
         };
@@ -523,13 +589,26 @@ pub fn load_scannet_pair_list(root: &Path, list: &Path) -> Result<Vec<EvalPair>,
             [one] => {
                 let parts: Vec<&str> = one.rsplitn(3, '_').collect();
                 if parts.len() != 3 {
-                    return Err(EvalError::parse(list, line_no, "expected `scene_id0_id1` or `scene id0 id1`"));
+                    return Err(EvalError::parse(
+                        list,
+                        line_no,
+                        "expected `scene_id0_id1` or `scene id0 id1`",
+                    ));
                 }
                 (parts[2].to_string(), parts[1], parts[0])
             }
-            _ => return Err(EvalError::parse(list, line_no, "expected `scene_id0_id1` or `scene id0 id1`")),
+            _ => {
+                return Err(EvalError::parse(
+                    list,
+                    line_no,
+                    "expected `scene_id0_id1` or `scene id0 id1`",
+                ))
+            }
         };
-        let id = |s: &str| s.parse::<u32>().map_err(|_| EvalError::parse(list, line_no, format!("bad frame id {s:?}")));
+        let id = |s: &str| {
+            s.parse::<u32>()
+                .map_err(|_| EvalError::parse(list, line_no, format!("bad frame id {s:?}")))
+        };
         let (id0, id1) = (id(a)?, id(b)?);
         if !scenes.contains_key(&scene) {
             scenes.insert(scene.clone(), ScanNetScene::open(&root.join(&scene))?);
@@ -561,7 +640,10 @@ mod tests {
         assert!(e.contains("poses.txt:2") && e.contains("7 numbers"), "{e}");
         std::fs::write(d.join("poses.txt"), "0 0 0 0 0 0 1\n1 0 0 0 0 x 1\n").unwrap();
         let e = RgbdSequence::open(&d, None, 0.001).unwrap_err().to_string();
-        assert!(e.contains("poses.txt:2") && e.contains("not a number"), "{e}");
+        assert!(
+            e.contains("poses.txt:2") && e.contains("not a number"),
+            "{e}"
+        );
         std::fs::write(d.join("poses.txt"), "0 0 0 0 0 0 1\n1 0 0 0 0 0 1\n").unwrap();
         let s = RgbdSequence::open(&d, None, 0.001).unwrap();
         assert_eq!(s.len(), 2);
@@ -569,14 +651,18 @@ mod tests {
         let e = s.pair(1, 2).unwrap_err().to_string();
         assert!(e.contains("color") && e.contains("frame 1"), "{e}");
         // relative pose: camera 2 sits 1 m along world x from camera 1 → T_2←1 moves points by −x
-        let t = RigidTransform::relative_from_camera_to_world(&s.world_from_camera[0], &s.world_from_camera[1]);
+        let t = RigidTransform::relative_from_camera_to_world(
+            &s.world_from_camera[0],
+            &s.world_from_camera[1],
+        );
         assert!((t.translation[0] + 1.0).abs() < 1e-12);
     }
 
     #[test]
     fn superglue_pairs_parse_and_reject() {
         let d = tmpdir("sg");
-        let good = "a/color/1.jpg a/color/2.jpg 0 0 500 0 320 0 500 240 0 0 1 510 0 321 0 511 241 0 0 1 \
+        let good =
+            "a/color/1.jpg a/color/2.jpg 0 0 500 0 320 0 500 240 0 0 1 510 0 321 0 511 241 0 0 1 \
                     1 0 0 0.5 0 1 0 0 0 0 1 0 0 0 0 1\n";
         std::fs::write(d.join("p.txt"), format!("# comment\n{good}")).unwrap();
         let p = load_superglue_pairs(&d.join("p.txt"), &d).unwrap();
@@ -585,7 +671,9 @@ mod tests {
         assert_eq!(p[0].cam1_from_cam0.unwrap().translation, [0.5, 0.0, 0.0]);
         assert_eq!(p[0].gt, GtSpec::None);
         std::fs::write(d.join("p.txt"), format!("{good}a b 0 0 1 2\n")).unwrap();
-        let e = load_superglue_pairs(&d.join("p.txt"), &d).unwrap_err().to_string();
+        let e = load_superglue_pairs(&d.join("p.txt"), &d)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("p.txt:2") && e.contains("38 fields"), "{e}");
     }
 

@@ -87,7 +87,10 @@ impl Poly {
                     continue;
                 }
                 let k = t.0[i][j];
-                debug_assert!(k != usize::MAX, "degree overflow in 5-point polynomial product");
+                debug_assert!(
+                    k != usize::MAX,
+                    "degree overflow in 5-point polynomial product"
+                );
                 if k != usize::MAX {
                     out[k] += a * b;
                 }
@@ -130,7 +133,9 @@ fn null_space(pairs: &[NormalisedPair; 5]) -> Option<[[f64; 9]; 4]> {
     if !(s[4] > 1e-12 * s[0].max(1e-300)) {
         return None;
     }
-    Some(std::array::from_fn(|k| std::array::from_fn(|i| v[(i, 5 + k)])))
+    Some(std::array::from_fn(|k| {
+        std::array::from_fn(|i| v[(i, 5 + k)])
+    }))
 }
 
 /// All real essential matrices consistent with five normalised correspondences (0 to 10).
@@ -160,9 +165,7 @@ pub fn essential_five_point(pairs: &[NormalisedPair; 5]) -> Vec<Mat3> {
         .add(&e[0][2].mul(&e[1][0].mul(&e[2][1]).sub(&e[1][1].mul(&e[2][0]))));
     // E Eᵀ (degree 2)
     let eet: [[Poly; 3]; 3] = std::array::from_fn(|i| {
-        std::array::from_fn(|j| {
-            (0..3).fold(Poly::ZERO, |acc, k| acc.add(&e[i][k].mul(&e[j][k])))
-        })
+        std::array::from_fn(|j| (0..3).fold(Poly::ZERO, |acc, k| acc.add(&e[i][k].mul(&e[j][k]))))
     });
     let trace = eet[0][0].add(&eet[1][1]).add(&eet[2][2]);
     let mut rows: [[f64; 20]; 10] = [[0.0; 20]; 10];
@@ -259,12 +262,24 @@ mod tests {
 
     fn random_setup(seed: u64) -> (RigidTransform, [NormalisedPair; 5]) {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let axis = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+        let axis = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        ];
         let r = Mat3::rotation_axis_angle(axis, rng.random_range(0.05..0.5));
-        let t = [rng.random_range(-1.0..1.0), rng.random_range(-0.3..0.3), rng.random_range(-0.3..0.3)];
+        let t = [
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-0.3..0.3),
+            rng.random_range(-0.3..0.3),
+        ];
         let pose = RigidTransform::new(r, t);
         let pairs = std::array::from_fn(|_| {
-            let p = [rng.random_range(-2.0..2.0), rng.random_range(-2.0..2.0), rng.random_range(4.0..8.0)];
+            let p = [
+                rng.random_range(-2.0..2.0),
+                rng.random_range(-2.0..2.0),
+                rng.random_range(4.0..8.0),
+            ];
             let q = pose.apply(p);
             [p[0] / p[2], p[1] / p[2], q[0] / q[2], q[1] / q[2]]
         });
@@ -288,20 +303,35 @@ mod tests {
         for seed in 0..50 {
             let (pose, pairs) = random_setup(seed);
             let sols = essential_five_point(&pairs);
-            assert!(!sols.is_empty() && sols.len() <= 10, "seed {seed}: {} solutions", sols.len());
+            assert!(
+                !sols.is_empty() && sols.len() <= 10,
+                "seed {seed}: {} solutions",
+                sols.len()
+            );
             let e_true = pose.essential();
             let e_true = e_true.scale(1.0 / e_true.frobenius());
-            let best = sols.iter().map(|e| dist_up_to_sign(e, &e_true)).fold(f64::INFINITY, f64::min);
+            let best = sols
+                .iter()
+                .map(|e| dist_up_to_sign(e, &e_true))
+                .fold(f64::INFINITY, f64::min);
             assert!(best < 1e-6, "seed {seed}: nearest solution at {best}");
             for e in &sols {
                 // each solution satisfies the five epipolar constraints and the essential constraints
                 for p in &pairs {
-                    assert!(residual(e, p).abs() < 1e-7, "seed {seed}: residual {}", residual(e, p));
+                    assert!(
+                        residual(e, p).abs() < 1e-7,
+                        "seed {seed}: residual {}",
+                        residual(e, p)
+                    );
                 }
                 assert!(e.det().abs() < 1e-7, "seed {seed}: det {}", e.det());
                 let eet = e.mul(&e.transpose());
                 let c = eet.mul(e).scale(2.0).add(&e.scale(-eet.trace()));
-                assert!(c.frobenius() < 1e-6, "seed {seed}: trace constraint {}", c.frobenius());
+                assert!(
+                    c.frobenius() < 1e-6,
+                    "seed {seed}: trace constraint {}",
+                    c.frobenius()
+                );
             }
         }
     }

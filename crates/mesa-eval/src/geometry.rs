@@ -94,7 +94,9 @@ impl Mat3 {
             return None;
         }
         let m = &self.0;
-        let c = |r0: usize, r1: usize, c0: usize, c1: usize| m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0];
+        let c = |r0: usize, r1: usize, c0: usize, c1: usize| {
+            m[r0][c0] * m[r1][c1] - m[r0][c1] * m[r1][c0]
+        };
         let adj = Mat3([
             [c(1, 2, 1, 2), -c(0, 2, 1, 2), c(0, 1, 1, 2)],
             [-c(1, 2, 0, 2), c(0, 2, 0, 2), -c(0, 1, 0, 2)],
@@ -126,9 +128,21 @@ impl Mat3 {
         }
         let (x, y, z, w) = (qx / n, qy / n, qz / n, qw / n);
         Some(Mat3([
-            [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)],
-            [2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)],
-            [2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)],
+            [
+                1.0 - 2.0 * (y * y + z * z),
+                2.0 * (x * y - z * w),
+                2.0 * (x * z + y * w),
+            ],
+            [
+                2.0 * (x * y + z * w),
+                1.0 - 2.0 * (x * x + z * z),
+                2.0 * (y * z - x * w),
+            ],
+            [
+                2.0 * (x * z - y * w),
+                2.0 * (y * z + x * w),
+                1.0 - 2.0 * (x * x + y * y),
+            ],
         ]))
     }
     /// Column `j`.
@@ -139,7 +153,10 @@ impl Mat3 {
 
 /// Angle of a rotation matrix in degrees: `arccos((tr R − 1)/2)`, argument clipped to [−1, 1].
 pub fn rotation_angle_deg(r: &Mat3) -> f64 {
-    ((r.trace() - 1.0) / 2.0).clamp(-1.0, 1.0).acos().to_degrees()
+    ((r.trace() - 1.0) / 2.0)
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
 }
 
 /// Pinhole intrinsics `fx, fy, cx, cy` in the **OpenCV convention** (the centre of pixel (0, 0)
@@ -170,11 +187,17 @@ impl Intrinsics {
     }
     /// The 3×3 K matrix.
     pub fn matrix(&self) -> Mat3 {
-        Mat3([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+        Mat3([
+            [self.fx, 0.0, self.cx],
+            [0.0, self.fy, self.cy],
+            [0.0, 0.0, 1.0],
+        ])
     }
     /// Finite with non-zero focal lengths.
     pub fn is_valid(&self) -> bool {
-        [self.fx, self.fy, self.cx, self.cy].iter().all(|v| v.is_finite())
+        [self.fx, self.fy, self.cx, self.cy]
+            .iter()
+            .all(|v| v.is_finite())
             && self.fx != 0.0
             && self.fy != 0.0
     }
@@ -308,7 +331,12 @@ mod tests {
     fn quaternion_matches_axis_angle() {
         let ang: f64 = 0.9;
         let axis = [0.0, 0.6, 0.8];
-        let q = [axis[0] * (ang / 2.0).sin(), axis[1] * (ang / 2.0).sin(), axis[2] * (ang / 2.0).sin(), (ang / 2.0).cos()];
+        let q = [
+            axis[0] * (ang / 2.0).sin(),
+            axis[1] * (ang / 2.0).sin(),
+            axis[2] * (ang / 2.0).sin(),
+            (ang / 2.0).cos(),
+        ];
         let a = Mat3::from_quaternion(q[0], q[1], q[2], q[3]).unwrap();
         let b = Mat3::rotation_axis_angle(axis, ang);
         for i in 0..3 {

@@ -45,8 +45,15 @@ pub struct Homography {
 impl Homography {
     /// From a homography in the mesa-core image-frame convention.
     pub fn new(image1_from_image0: Mat3, size0: Size, size1: Size) -> Result<Self, EvalError> {
-        if image1_from_image0.0.iter().flatten().any(|v| !v.is_finite()) {
-            return Err(EvalError::Invalid("homography has non-finite entries".into()));
+        if image1_from_image0
+            .0
+            .iter()
+            .flatten()
+            .any(|v| !v.is_finite())
+        {
+            return Err(EvalError::Invalid(
+                "homography has non-finite entries".into(),
+            ));
         }
         let inv = image1_from_image0
             .inverse()
@@ -60,7 +67,11 @@ impl Homography {
     }
     /// From a dataset homography whose pixel centres are at integer coordinates (Oxford,
     /// HPatches): `H_core = S · H · S⁻¹` with `S` the shift by +0.5.
-    pub fn from_pixel_centre_convention(h: Mat3, size0: Size, size1: Size) -> Result<Self, EvalError> {
+    pub fn from_pixel_centre_convention(
+        h: Mat3,
+        size0: Size,
+        size1: Size,
+    ) -> Result<Self, EvalError> {
         let s = Mat3([[1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [0.0, 0.0, 1.0]]);
         let s_inv = Mat3([[1.0, 0.0, -0.5], [0.0, 1.0, -0.5], [0.0, 0.0, 1.0]]);
         Self::new(s.mul(&h).mul(&s_inv), size0, size1)
@@ -145,12 +156,18 @@ impl DepthMap {
                 other => {
                     return Err(EvalError::Image {
                         path: path.to_path_buf(),
-                        message: format!("depth must be a 16-bit grey image, found {:?}", other.color()),
+                        message: format!(
+                            "depth must be a 16-bit grey image, found {:?}",
+                            other.color()
+                        ),
                     })
                 }
             }
         };
-        let metres = raw.iter().map(|&v| (v as f64 * metres_per_unit) as f32).collect();
+        let metres = raw
+            .iter()
+            .map(|&v| (v as f64 * metres_per_unit) as f32)
+            .collect();
         Self::new(size, metres)
     }
 }
@@ -190,11 +207,18 @@ fn parse_pgm16(path: &Path, bytes: &[u8]) -> Result<(Size, Vec<u16>), EvalError>
         return Err(bad(&format!("implausible size {w}x{h}")));
     }
     if maxval <= 255 || maxval > 65535 {
-        return Err(bad(&format!("maxval {maxval}: a 16-bit depth map needs 256..=65535")));
+        return Err(bad(&format!(
+            "maxval {maxval}: a 16-bit depth map needs 256..=65535"
+        )));
     }
     let n = (w * h) as usize;
-    let data = bytes.get(pos..pos + 2 * n).ok_or_else(|| bad("truncated pixel data"))?;
-    let raw = data.chunks_exact(2).map(|c| u16::from_be_bytes([c[0], c[1]])).collect();
+    let data = bytes
+        .get(pos..pos + 2 * n)
+        .ok_or_else(|| bad("truncated pixel data"))?;
+    let raw = data
+        .chunks_exact(2)
+        .map(|c| u16::from_be_bytes([c[0], c[1]]))
+        .collect();
     Ok((Size::new(w as u32, h as u32), raw))
 }
 
@@ -320,7 +344,8 @@ mod tests {
         // A pure scale by 2 about the pixel-centre origin: pixel centre (0,0) → (0,0), i.e.
         // image-frame (0.5, 0.5) → (0.5, 0.5), and (1.5, 0.5) → (2.5, 0.5).
         let h = Mat3([[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]);
-        let g = Homography::from_pixel_centre_convention(h, Size::new(10, 10), Size::new(20, 20)).unwrap();
+        let g = Homography::from_pixel_centre_convention(h, Size::new(10, 10), Size::new(20, 20))
+            .unwrap();
         let (x, y) = g.warp_0to1(0.5, 0.5).unwrap();
         assert!((x - 0.5).abs() < 1e-12 && (y - 0.5).abs() < 1e-12);
         let (x, _) = g.warp_0to1(1.5, 0.5).unwrap();

@@ -17,6 +17,8 @@
 //! done once, inside [`Intrinsics`] and [`Homography`]. See `docs/evaluation.md`.
 #![forbid(unsafe_code)]
 #![warn(missing_docs)]
+// `!(x > t)` is used on purpose: it is also true for NaN.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod area;
 pub mod auc;

@@ -44,7 +44,13 @@ pub fn mma(matches: &[Correspondence], gt: &dyn GtGeometry, thresholds_px: &[f64
         thresholds_px: thresholds_px.to_vec(),
         accuracy: correct
             .iter()
-            .map(|&c| if valid == 0 { 0.0 } else { c as f64 / valid as f64 })
+            .map(|&c| {
+                if valid == 0 {
+                    0.0
+                } else {
+                    c as f64 / valid as f64
+                }
+            })
             .collect(),
         valid,
         total: matches.len(),

@@ -123,7 +123,12 @@ pub fn sampson_sq(e: &Mat3, p: &NormalisedPair) -> f64 {
 }
 
 /// OpenCV's `RANSACUpdateNumIters`.
-fn update_num_iters(confidence: f64, outlier_ratio: f64, model_points: i32, max_iters: usize) -> usize {
+fn update_num_iters(
+    confidence: f64,
+    outlier_ratio: f64,
+    model_points: i32,
+    max_iters: usize,
+) -> usize {
     let p = confidence.clamp(0.0, 1.0);
     let ep = outlier_ratio.clamp(0.0, 1.0);
     let num = (1.0 - p).max(f64::MIN_POSITIVE);
@@ -238,6 +243,7 @@ pub fn decompose_essential(e: &Mat3) -> Option<[(Mat3, [f64; 3]); 4]> {
 }
 
 /// Smallest-eigenvalue eigenvector of a symmetric 4×4 matrix (cyclic Jacobi).
+#[allow(clippy::needless_range_loop)]
 fn smallest_eigenvector_sym4(mut a: [[f64; 4]; 4]) -> [f64; 4] {
     let mut v = [[0.0f64; 4]; 4];
     for (i, row) in v.iter_mut().enumerate() {
@@ -311,8 +317,9 @@ pub fn triangulate_dlt(r: &Mat3, t: &[f64; 3], p: &NormalisedPair) -> [f64; 4] {
         let v = svd.V();
         return [v[(0, 3)], v[(1, 3)], v[(2, 3)], v[(3, 3)]];
     }
-    let ata: [[f64; 4]; 4] =
-        std::array::from_fn(|i| std::array::from_fn(|j| (0..4).map(|k| rows[k][i] * rows[k][j]).sum()));
+    let ata: [[f64; 4]; 4] = std::array::from_fn(|i| {
+        std::array::from_fn(|j| (0..4).map(|k| rows[k][i] * rows[k][j]).sum())
+    });
     smallest_eigenvector_sym4(ata)
 }
 
@@ -397,13 +404,17 @@ pub fn estimate_relative_pose(
 ) -> Result<Option<PoseEstimate>, EvalError> {
     let _span = tracing::info_span!("estimate_relative_pose", n = matches.len()).entered();
     if !k0.is_valid() || !k1.is_valid() {
-        return Err(EvalError::Invalid("intrinsics must be finite with non-zero focal lengths".into()));
+        return Err(EvalError::Invalid(
+            "intrinsics must be finite with non-zero focal lengths".into(),
+        ));
     }
     if matches
         .iter()
         .any(|c| !(c.x0.is_finite() && c.y0.is_finite() && c.x1.is_finite() && c.y1.is_finite()))
     {
-        return Err(EvalError::Invalid("non-finite correspondence coordinate".into()));
+        return Err(EvalError::Invalid(
+            "non-finite correspondence coordinate".into(),
+        ));
     }
     if !(cfg.threshold_px > 0.0) || !(0.0..=1.0).contains(&cfg.confidence) {
         return Err(EvalError::Invalid(format!(
@@ -426,7 +437,8 @@ pub fn estimate_from_normalised(
     let num_inliers = ransac.inliers.iter().filter(|&&b| b).count();
     let mut best: Option<PoseEstimate> = None;
     for e in &ransac.candidates {
-        let Some((count, r, t, _)) = recover_pose(e, points, &ransac.inliers, cfg.distance_threshold)
+        let Some((count, r, t, _)) =
+            recover_pose(e, points, &ransac.inliers, cfg.distance_threshold)
         else {
             continue;
         };
@@ -460,7 +472,11 @@ mod tests {
     fn jacobi_finds_the_null_vector() {
         // A = B Bᵀ with a known null vector n.
         let n = [0.5, -0.5, 0.5, 0.5];
-        let basis = [[0.5, 0.5, 0.5, -0.5], [0.5, 0.5, -0.5, 0.5], [0.5, -0.5, -0.5, -0.5]];
+        let basis = [
+            [0.5, 0.5, 0.5, -0.5],
+            [0.5, 0.5, -0.5, 0.5],
+            [0.5, -0.5, -0.5, -0.5],
+        ];
         let w = [3.0, 1.5, 0.2];
         let a: [[f64; 4]; 4] = std::array::from_fn(|i| {
             std::array::from_fn(|j| (0..3).map(|k| w[k] * basis[k][i] * basis[k][j]).sum())
@@ -476,7 +492,10 @@ mod tests {
         let flipped = RigidTransform::new(Mat3::IDENTITY, [-1.0, 0.0, 0.0]);
         let e = pose_error(&flipped, &gt);
         assert!(e.t_err_deg.abs() < 1e-9 && e.r_err_deg.abs() < 1e-9);
-        let rot = RigidTransform::new(Mat3::rotation_axis_angle([0.0, 1.0, 0.0], 10f64.to_radians()), [0.0, 1.0, 0.0]);
+        let rot = RigidTransform::new(
+            Mat3::rotation_axis_angle([0.0, 1.0, 0.0], 10f64.to_radians()),
+            [0.0, 1.0, 0.0],
+        );
         let e = pose_error(&rot, &gt);
         assert!((e.r_err_deg - 10.0).abs() < 1e-9 && (e.t_err_deg - 90.0).abs() < 1e-9);
         assert!((e.max_deg() - 90.0).abs() < 1e-9);

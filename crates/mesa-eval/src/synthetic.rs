@@ -66,12 +66,25 @@ pub fn two_view_set(seed: u64, p: &TwoViewParams) -> TwoViewSet {
     let (w, h) = (p.image_size.0 as f64, p.image_size.1 as f64);
     let mut k = || {
         let f = rng.random_range(450.0..650.0);
-        Intrinsics::new(f, f * rng.random_range(0.98..1.02), w / 2.0 - 0.5, h / 2.0 - 0.5)
+        Intrinsics::new(
+            f,
+            f * rng.random_range(0.98..1.02),
+            w / 2.0 - 0.5,
+            h / 2.0 - 0.5,
+        )
     };
     let (k0, k1) = (k(), k());
-    let axis = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)];
+    let axis = [
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+        rng.random_range(-1.0..1.0),
+    ];
     let r = Mat3::rotation_axis_angle(axis, p.rotation_deg.to_radians());
-    let mut dir = [gaussian(&mut rng), gaussian(&mut rng), 0.3 * gaussian(&mut rng)];
+    let mut dir = [
+        gaussian(&mut rng),
+        gaussian(&mut rng),
+        0.3 * gaussian(&mut rng),
+    ];
     let n = crate::geometry::norm(dir).max(1e-9);
     dir = dir.map(|v| v * p.baseline / n);
     let cam1_from_cam0 = RigidTransform::new(r, dir);
@@ -85,7 +98,9 @@ pub fn two_view_set(seed: u64, p: &TwoViewParams) -> TwoViewSet {
         let (x0, y0) = (rng.random_range(0.0..w), rng.random_range(0.0..h));
         let z = rng.random_range(2.0..8.0);
         let x_cam1 = cam1_from_cam0.apply(k0.back_project(x0, y0, z));
-        let Some((x1, y1)) = k1.project(x_cam1) else { continue };
+        let Some((x1, y1)) = k1.project(x_cam1) else {
+            continue;
+        };
         if !(0.0..w).contains(&x1) || !(0.0..h).contains(&y1) {
             continue;
         }
@@ -129,7 +144,8 @@ pub fn two_view_set(seed: u64, p: &TwoViewParams) -> TwoViewSet {
 pub fn parity_fixture_params(index: usize) -> TwoViewParams {
     let noise = [0.2, 0.3, 0.5, 0.7][index % 4];
     let outliers = [0.0, 0.15, 0.3][(index / 4) % 3];
-    let (baseline, num) = [(0.6, 200), (0.3, 150), (0.15, 120), (0.1, 100), (0.07, 80)][(index / 12) % 5];
+    let (baseline, num) =
+        [(0.6, 200), (0.3, 150), (0.15, 120), (0.1, 100), (0.07, 80)][(index / 12) % 5];
     TwoViewParams {
         num_matches: num,
         outlier_ratio: outliers,
@@ -152,11 +168,21 @@ pub fn oracle_json(sets: &[(String, TwoViewSet)]) -> String {
     let k = |k: &Intrinsics| format!("[{:?}, {:?}, {:?}, {:?}]", k.fx, k.fy, k.cx, k.cy);
     let mut s = String::from("{\"pairs\": [\n");
     for (i, (name, set)) in sets.iter().enumerate() {
-        let t: Vec<String> = set.cam1_from_cam0.to_matrix4().iter().map(|v| format!("{v:?}")).collect();
+        let t: Vec<String> = set
+            .cam1_from_cam0
+            .to_matrix4()
+            .iter()
+            .map(|v| format!("{v:?}"))
+            .collect();
         let m: Vec<String> = set
             .matches
             .iter()
-            .map(|c| format!("[{:?}, {:?}, {:?}, {:?}]", c.x0 as f64, c.y0 as f64, c.x1 as f64, c.y1 as f64))
+            .map(|c| {
+                format!(
+                    "[{:?}, {:?}, {:?}, {:?}]",
+                    c.x0 as f64, c.y0 as f64, c.x1 as f64, c.y1 as f64
+                )
+            })
             .collect();
         s.push_str(&format!(
             "{{\"name\": {name:?}, \"k0\": {}, \"k1\": {}, \"cam1_from_cam0\": [{}], \"matches\": [{}]}}{}\n",
@@ -177,6 +203,11 @@ pub const PARITY_FIXTURE_PAIRS: usize = 60;
 /// The parity-fixture sets, named `pair000` … .
 pub fn parity_fixture_sets() -> Vec<(String, TwoViewSet)> {
     (0..PARITY_FIXTURE_PAIRS)
-        .map(|i| (format!("pair{i:03}"), two_view_set(parity_fixture_seed(i), &parity_fixture_params(i))))
+        .map(|i| {
+            (
+                format!("pair{i:03}"),
+                two_view_set(parity_fixture_seed(i), &parity_fixture_params(i)),
+            )
+        })
         .collect()
 }

@@ -2,6 +2,7 @@
 //! otherwise): the committed fixture must be what the oracle produces now, and on noiseless
 //! sets OpenCV and we both recover the pose to < 0.1°.
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 use std::path::PathBuf;
 use std::process::Command;
 
@@ -16,7 +17,12 @@ fn python_with_cv2() -> Option<PathBuf> {
     let py = std::env::var_os("MESA_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
-    let ok = Command::new(&py).args(["-c", "import cv2"]).output().ok()?.status.success();
+    let ok = Command::new(&py)
+        .args(["-c", "import cv2"])
+        .output()
+        .ok()?
+        .status
+        .success();
     ok.then_some(py)
 }
 
@@ -32,14 +38,22 @@ fn run_oracle(py: &PathBuf, json: &str, tag: &str, runs: u32) -> Vec<(String, f6
         .args(["--runs", &runs.to_string(), "--seed", "0"])
         .output()
         .unwrap();
-    assert!(out.status.success(), "oracle failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "oracle failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     String::from_utf8(out.stdout)
         .unwrap()
         .lines()
         .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
         .map(|l| {
             let t: Vec<&str> = l.split_whitespace().collect();
-            (t[0].to_string(), t[1].parse().unwrap(), t[2].parse().unwrap())
+            (
+                t[0].to_string(),
+                t[1].parse().unwrap(),
+                t[2].parse().unwrap(),
+            )
         })
         .collect()
 }
@@ -59,20 +73,41 @@ fn oracle_reproduces_the_fixture_and_agrees_on_noiseless_sets() {
         .take(live.len())
         .map(|l| {
             let t: Vec<&str> = l.split_whitespace().collect();
-            (t[0].to_string(), t[1].parse().unwrap(), t[2].parse().unwrap())
+            (
+                t[0].to_string(),
+                t[1].parse().unwrap(),
+                t[2].parse().unwrap(),
+            )
         })
         .collect();
     for (a, b) in live.iter().zip(&committed) {
         assert_eq!(a.0, b.0);
-        assert!((a.1 - b.1).abs() < 1e-4 && (a.2 - b.2).abs() < 1e-4, "fixture stale at {}: live {a:?} committed {b:?}", a.0);
+        assert!(
+            (a.1 - b.1).abs() < 1e-4 && (a.2 - b.2).abs() < 1e-4,
+            "fixture stale at {}: live {a:?} committed {b:?}",
+            a.0
+        );
     }
     // 2. noiseless sets: both < 0.1°
     let clean: Vec<(String, _)> = (0..8)
-        .map(|i| (format!("clean{i}"), two_view_set(500 + i, &TwoViewParams { rotation_deg: 12.0, ..TwoViewParams::default() })))
+        .map(|i| {
+            (
+                format!("clean{i}"),
+                two_view_set(
+                    500 + i,
+                    &TwoViewParams {
+                        rotation_deg: 12.0,
+                        ..TwoViewParams::default()
+                    },
+                ),
+            )
+        })
         .collect();
     let cv = run_oracle(&py, &oracle_json(&clean), "clean", 1);
     for ((name, set), (_, r, t)) in clean.iter().zip(&cv) {
-        let est = estimate_relative_pose(&set.matches, &set.k0, &set.k1, &PoseConfig::default()).unwrap().unwrap();
+        let est = estimate_relative_pose(&set.matches, &set.k0, &set.k1, &PoseConfig::default())
+            .unwrap()
+            .unwrap();
         let e = pose_error(&est.cam1_from_cam0, &set.cam1_from_cam0);
         assert!(e.max_deg() < 0.1, "{name}: ours {e:?}");
         assert!(r.max(*t) < 0.1, "{name}: OpenCV {r} {t}");

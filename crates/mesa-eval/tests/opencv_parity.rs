@@ -10,6 +10,7 @@
 //!     --output crates/mesa-eval/tests/fixtures/opencv_pose_errors.txt
 //! ```
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 use mesa_eval::synthetic::parity_fixture_sets;
 use mesa_eval::{estimate_relative_pose, pose_error, PoseAuc, PoseConfig, PoseError};
 
@@ -22,7 +23,11 @@ fn fixture() -> Vec<(String, f64, f64)> {
         .map(|l| {
             let t: Vec<&str> = l.split_whitespace().collect();
             assert_eq!(t.len(), 3, "fixture line {l:?}");
-            (t[0].to_string(), t[1].parse().unwrap(), t[2].parse().unwrap())
+            (
+                t[0].to_string(),
+                t[1].parse().unwrap(),
+                t[2].parse().unwrap(),
+            )
         })
         .collect()
 }
@@ -31,13 +36,20 @@ fn fixture() -> Vec<(String, f64, f64)> {
 fn auc_matches_opencv_statistically() {
     let cv = fixture();
     let sets = parity_fixture_sets();
-    assert_eq!(cv.len(), sets.len() * RUNS as usize, "fixture is stale: regenerate it");
+    assert_eq!(
+        cv.len(),
+        sets.len() * RUNS as usize,
+        "fixture is stale: regenerate it"
+    );
     let cv_errors: Vec<f64> = cv.iter().map(|(_, r, t)| r.max(*t)).collect();
     let mut ours = Vec::new();
     let mut per_pair_diff = 0.0;
     for (i, (name, set)) in sets.iter().enumerate() {
         for run in 0..RUNS {
-            let cfg = PoseConfig { seed: run, ..PoseConfig::default() };
+            let cfg = PoseConfig {
+                seed: run,
+                ..PoseConfig::default()
+            };
             let err = match estimate_relative_pose(&set.matches, &set.k0, &set.k1, &cfg).unwrap() {
                 Some(est) => pose_error(&est.cam1_from_cam0, &set.cam1_from_cam0),
                 None => PoseError::FAILED,

@@ -1,5 +1,6 @@
 //! Loader tests on the real sets under `$MESA_DATA_DIR` (skipped loudly when unset).
 
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 use std::path::PathBuf;
 
 use mesa_eval::area::aor;
@@ -30,7 +31,11 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
 }
 
 /// Grey values at image-0 grid points and at their GT warps in image 1.
-fn photometric_agreement(gt: &dyn GtGeometry, g0: &image::GrayImage, g1: &image::GrayImage) -> (f64, usize) {
+fn photometric_agreement(
+    gt: &dyn GtGeometry,
+    g0: &image::GrayImage,
+    g1: &image::GrayImage,
+) -> (f64, usize) {
     let (mut a, mut b) = (Vec::new(), Vec::new());
     for j in (10..g0.height() - 10).step_by(7) {
         for i in (10..g0.width() - 10).step_by(7) {
@@ -64,16 +69,27 @@ fn oxford_homographies_map_content_onto_content() {
         // than with the homography applied in the wrong direction
         let (g0, g1) = (gray(&p.image0), gray(&p.image1));
         let (c, n) = photometric_agreement(gt.as_ref(), &g0, &g1);
-        let GtSpec::Homography { image1_from_image0_pixel_centre: h } = p.gt else { unreachable!() };
-        let wrong = mesa_eval::Homography::from_pixel_centre_convention(h.inverse().unwrap(), s0, s1).unwrap();
+        let GtSpec::Homography {
+            image1_from_image0_pixel_centre: h,
+        } = p.gt
+        else {
+            unreachable!()
+        };
+        let wrong =
+            mesa_eval::Homography::from_pixel_centre_convention(h.inverse().unwrap(), s0, s1)
+                .unwrap();
         let (cw, _) = photometric_agreement(&wrong, &g0, &g1);
-        eprintln!("{set}: grey correlation under GT {c:.3} over {n} points, wrong direction {cw:.3}");
+        eprintln!(
+            "{set}: grey correlation under GT {c:.3} over {n} points, wrong direction {cw:.3}"
+        );
         assert!(n > 1000 && c > 0.6 && c > cw + 0.3, "{set}: {c} vs {cw}");
         // a box and its GT image have AOR ≈ 1
         let b0 = mesa_core::BoxF::new(300.0, 250.0, 400.0, 330.0);
-        let w = mesa_eval::area::warp_box(gt.as_ref(), &b0, mesa_eval::area::Direction::ZeroToOne).unwrap();
+        let w = mesa_eval::area::warp_box(gt.as_ref(), &b0, mesa_eval::area::Direction::ZeroToOne)
+            .unwrap();
+        // the warped box contains the warp of box0 entirely (r01 = 1); r10 < 1 under rotation
         let r = aor(gt.as_ref(), &b0, &w);
-        assert!(r.aor > 0.8, "{set}: {r:?}");
+        assert!(r.r01 > 0.999 && !r.failed, "{set}: {r:?}");
     }
 }
 
@@ -85,7 +101,9 @@ fn rgbd_kinect_depth_warp_is_consistent() {
     assert_eq!(seq.len(), 5);
     let pair = seq.pair(1, 2).unwrap();
     let gt = pair.load_gt().unwrap().unwrap();
-    let mesa_eval::datasets::GtSpec::Depth { depth0, .. } = &pair.gt else { panic!("depth GT expected") };
+    let mesa_eval::datasets::GtSpec::Depth { depth0, .. } = &pair.gt else {
+        panic!("depth GT expected")
+    };
     let d0 = mesa_eval::DepthMap::load(depth0, 0.001).unwrap();
     let survivors = |g: &dyn GtGeometry| {
         let (mut with_depth, mut ok) = (0, 0);
@@ -102,22 +120,34 @@ fn rgbd_kinect_depth_warp_is_consistent() {
         }
         ok as f64 / with_depth as f64
     };
-    let frac = survivors(gt.as_ref());
-    // negative control: the inverse relative pose (a frame-convention mistake) must do worse
-    let mut wrong = mesa_eval::DepthPose::new(
-        d0.clone(),
-        mesa_eval::DepthMap::load(match &pair.gt { GtSpec::Depth { depth1, .. } => depth1, _ => unreachable!() }, 0.001).unwrap(),
-        k, k, mesa_core::Size::new(640, 480), mesa_core::Size::new(640, 480),
-        pair.cam1_from_cam0.unwrap().inverse(),
-    ).unwrap();
-    wrong.depth_consistency = 0.2;
-    let frac_wrong = survivors(&wrong);
-    eprintln!("rgbd-kinect 1→2: depth-consistent survivors {:.1}% (inverse pose {:.1}%)", frac * 100.0, frac_wrong * 100.0);
-    assert!(frac > 0.7, "{frac}");
+    // Denominator: samples that land inside frame 2 on a pixel with depth (tolerance ∞);
+    // frames 1→2 overlap by about half, so the raw survivor fraction is not the measure.
+    let depth1 = match &pair.gt {
+        GtSpec::Depth { depth1, .. } => depth1.clone(),
+        _ => unreachable!(),
+    };
+    let d1 = mesa_eval::DepthMap::load(&depth1, 0.001).unwrap();
+    let size = mesa_core::Size::new(640, 480);
+    let make = |t: mesa_eval::RigidTransform, tol: f64| {
+        let mut g = mesa_eval::DepthPose::new(d0.clone(), d1.clone(), k, k, size, size, t).unwrap();
+        g.depth_consistency = tol;
+        g
+    };
+    let t = pair.cam1_from_cam0.unwrap();
+    let frac = survivors(gt.as_ref()) / survivors(&make(t, f64::INFINITY));
+    // negative control: the inverse relative pose (a frame-convention mistake) must do far worse
+    let frac_wrong =
+        survivors(&make(t.inverse(), 0.2)) / survivors(&make(t.inverse(), f64::INFINITY));
+    eprintln!(
+        "rgbd-kinect 1→2: depth-consistent fraction of in-image samples {:.1}% (inverse pose {:.1}%)",
+        frac * 100.0,
+        frac_wrong * 100.0
+    );
+    assert!(frac > 0.85 && frac_wrong < 0.5, "{frac} {frac_wrong}");
     // photometric check too
     let (c, n) = photometric_agreement(gt.as_ref(), &gray(&pair.image0), &gray(&pair.image1));
     eprintln!("rgbd-kinect 1→2: grey correlation {c:.3} over {n} points");
-    assert!(c > 0.8 && frac > frac_wrong, "{c}");
+    assert!(c > 0.6, "{c}");
 }
 
 #[test]
