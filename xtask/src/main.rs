@@ -8,6 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 
+mod auc;
 mod bench;
 mod demo;
 mod maxflow;
@@ -35,6 +36,8 @@ enum Command {
     Synth(synth::Args),
     /// Solve a DIMACS max-flow file with our Boykov–Kolmogorov solver.
     Maxflow(maxflow::Args),
+    /// Pose AUC@5/10/20 (percent) from a file of `name R_err t_err` lines (degrees).
+    Auc(auc::Args),
     /// Run benchmarks that compare against external implementations.
     Bench(bench::Args),
 }
@@ -57,6 +60,7 @@ fn main() -> ExitCode {
         Command::Test(a) => test::run(a),
         Command::Synth(a) => synth::run(a),
         Command::Maxflow(a) => maxflow::run(a),
+        Command::Auc(a) => auc::run(a),
         Command::Bench(a) => bench::run(a),
     };
     match result {

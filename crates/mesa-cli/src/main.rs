@@ -9,9 +9,13 @@ mod cmd_features;
 mod cmd_graph;
 mod cmd_masks;
 #[cfg(feature = "torch")]
+mod cmd_match;
+#[cfg(feature = "torch")]
 mod cmd_points;
 mod cmd_segment;
 mod exit;
+#[cfg(feature = "torch")]
+mod viz_match;
 
 pub use exit::Internal;
 
@@ -34,6 +38,9 @@ enum Command {
     Segment(cmd_segment::Args),
     /// Build the Area Graph of one image.
     Graph(cmd_graph::Args),
+    /// Match the areas of two images (MESA), optionally with A2PM point matches.
+    #[cfg(feature = "torch")]
+    Match(Box<cmd_match::Args>),
     /// XFeat keypoints and descriptors of one image.
     #[cfg(feature = "torch")]
     Features(cmd_features::Args),
@@ -59,6 +66,8 @@ fn main() -> ExitCode {
         Command::Masks(a) => cmd_masks::run(a),
         Command::Segment(a) => cmd_segment::run(a),
         Command::Graph(a) => cmd_graph::run(a),
+        #[cfg(feature = "torch")]
+        Command::Match(a) => cmd_match::run(*a),
         #[cfg(feature = "torch")]
         Command::Features(a) => cmd_features::run(a),
         #[cfg(feature = "torch")]

@@ -55,7 +55,7 @@ pub enum MesaError {
 
 /// Makes the similarity for one image pair from the two **graph-frame** images.
 pub type SimilarityFactory =
-    Box<dyn Fn(&RgbImage, &RgbImage) -> Result<Box<dyn AreaSimilarity>, CoreError> + Send + Sync>;
+    Box<dyn Fn(&RgbImage, &RgbImage) -> Result<Box<dyn AreaSimilarity>, CoreError>>;
 
 /// Configuration of [`AreaMatcher`].
 #[derive(Debug, Clone, Serialize, Deserialize, Default)]

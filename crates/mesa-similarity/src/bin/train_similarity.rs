@@ -636,7 +636,11 @@ fn main() -> Result<()> {
         let mut ema = f64::NAN;
         for step in 1..=args.steps {
             if args.time_budget_s > 0 && train_start.elapsed().as_secs() >= args.time_budget_s {
-                println!("time budget of {} s reached after {} steps", args.time_budget_s, step - 1);
+                println!(
+                    "time budget of {} s reached after {} steps",
+                    args.time_budget_s,
+                    step - 1
+                );
                 let (vl, v, _, _) = val.run(&model, grid);
                 println!("validation @ {}: loss {vl:.4} {v}", step - 1);
                 let mut v = v;

@@ -1,0 +1,352 @@
+//! `mesa match IMG0 IMG1`: area matches (design §7, §9), optionally with A2PM point matches.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::Context;
+use mesa::{A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, PairAreaMatches, SimilarityFactory};
+use mesa_core::{AreaSimilarity, CoreError, Masks, RgbImage, Size};
+use mesa_masks::{viz, LoadOptions};
+use mesa_segment::{Segmenter, SegmenterConfig};
+use mesa_similarity::{
+    Calibration, CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode,
+    LearnedModel, LearnedSimilarity, ModelCard,
+};
+use serde::Serialize;
+use tch::Device;
+
+use crate::Internal;
+
+/// Similarity backends.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SimilarityKind {
+    /// The learned patch-activity head (paper §3.3), shipped under `models/`.
+    Learned,
+    /// Training-free coverage of mutual-NN XFeat patch matches ("MESA-free").
+    Coverage,
+    /// Cosine of pooled area descriptors (DesSim ablation).
+    Descriptor,
+}
+
+/// Compute devices.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DeviceKind {
+    /// CUDA when available, else CPU.
+    Auto,
+    /// CPU.
+    Cpu,
+    /// CUDA (error when unavailable).
+    Cuda,
+}
+
+/// Refinement choice (paper Table 6).
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Refine {
+    /// Global matching energy E_G (the paper).
+    Global,
+    /// argmin E_self only (ablation).
+    #[value(name = "self")]
+    SelfOnly,
+}
+
+/// Arguments of `mesa match`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// First image.
+    pub image0: PathBuf,
+    /// Second image.
+    pub image1: PathBuf,
+    /// Masks of the first image (SAM folder, COCO RLE JSON, label PNG or .npy).
+    #[arg(long, requires = "masks1")]
+    pub masks0: Option<PathBuf>,
+    /// Masks of the second image.
+    #[arg(long, requires = "masks0")]
+    pub masks1: Option<PathBuf>,
+    /// Segment with the built-in segmenter (the default when no masks are given).
+    #[arg(long, value_parser = ["builtin"], conflicts_with = "masks0")]
+    pub segmenter: Option<String>,
+    /// Area similarity backend (default: the best one recorded in the shipped model card).
+    #[arg(long, value_enum)]
+    pub similarity: Option<SimilarityKind>,
+    /// Learned-similarity model folder (weights + card.json).
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Matcher preset: indoor, outdoor or driving.
+    #[arg(long, default_value = "indoor")]
+    pub preset: String,
+    /// Full pipeline configuration (JSON: {"graph": …, "matcher": …}); overrides --preset.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Refinement: global energy (paper) or E_self only (ablation).
+    #[arg(long, value_enum, default_value = "global")]
+    pub refine: Refine,
+    /// Dense similarity: no ABN pruning (ablation).
+    #[arg(long)]
+    pub no_abn: bool,
+    /// No graph: best-similarity match among all proper-size areas (ablation).
+    #[arg(long)]
+    pub dense_csd: bool,
+    /// Keep matches found in either direction (the reference's behaviour) instead of both.
+    #[arg(long)]
+    pub union: bool,
+    /// Per-area features from one backbone pass per image (fast) instead of one per area.
+    #[arg(long)]
+    pub shared_features: bool,
+    /// Compute device.
+    #[arg(long, value_enum, default_value = "auto")]
+    pub device: DeviceKind,
+    /// Also match points inside the matched areas (A2PM with XFeat) and write `correspondences`.
+    #[arg(long)]
+    pub points: bool,
+    /// Keypoints per crop for --points.
+    #[arg(long, default_value_t = 2048)]
+    pub top_k: usize,
+    /// Output JSON.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Side-by-side PNG of the matches.
+    #[arg(long)]
+    pub viz: Option<PathBuf>,
+}
+
+#[derive(Serialize)]
+struct ImageInfo {
+    path: String,
+    width: u32,
+    height: u32,
+}
+
+#[derive(Serialize)]
+struct Output<'a> {
+    image0: ImageInfo,
+    image1: ImageInfo,
+    similarity: &'a str,
+    matches: &'a [mesa::AreaMatch],
+    stats: &'a mesa::PairStats,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    correspondences: Option<Vec<[f32; 5]>>,
+}
+
+/// The project's shipped model folder.
+pub fn default_model_dir() -> PathBuf {
+    let root = option_env!("MESA_PROJECT_ROOT")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from("."));
+    std::env::var_os("MESA_MODEL_DIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| root.join("models").join("similarity-v1"))
+}
+
+/// The backend the card says scores best (`best_backend`), else coverage.
+fn default_similarity(card: &ModelCard) -> SimilarityKind {
+    match card.best_backend.as_str() {
+        "learned" => SimilarityKind::Learned,
+        "descriptor" => SimilarityKind::Descriptor,
+        _ => SimilarityKind::Coverage,
+    }
+}
+
+fn device(kind: DeviceKind) -> anyhow::Result<Device> {
+    Ok(match kind {
+        DeviceKind::Auto => Device::cuda_if_available(),
+        DeviceKind::Cpu => Device::Cpu,
+        DeviceKind::Cuda => {
+            if !tch::Cuda::is_available() {
+                anyhow::bail!("--device cuda: no CUDA device is available");
+            }
+            Device::Cuda(0)
+        }
+    })
+}
+
+/// Loads the masks of one image, in the graph frame.
+pub fn load_masks(path: &Path, image: &RgbImage, frame: Size) -> anyhow::Result<Masks> {
+    let opts = LoadOptions {
+        graph_frame: Some(frame),
+        expected_image_size: Some(image.size()),
+        ..LoadOptions::default()
+    };
+    Ok(mesa_masks::load(path, &opts)?.masks)
+}
+
+/// Builds the similarity factory for `kind`.
+pub fn similarity_factory(
+    kind: SimilarityKind,
+    model_dir: &Path,
+    card: &ModelCard,
+    dev: Device,
+    shared_features: bool,
+) -> anyhow::Result<SimilarityFactory> {
+    // Every backend's calibration (raw score → [0, 1] with true ≈ 1, false ≈ 0) is fitted on
+    // validation pairs and stored in the model card.
+    let area = card.area;
+    let coverage = CoverageConfig {
+        calibration: card
+            .calibration
+            .get("coverage")
+            .copied()
+            .unwrap_or(Calibration::Identity),
+        ..card.coverage
+    };
+    let descriptor_calibration = card
+        .calibration
+        .get("descriptor")
+        .copied()
+        .unwrap_or(Calibration::Identity);
+    let weights = mesa_similarity::xfeat::default_weights();
+    let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
+    let mode = if shared_features {
+        FeatureMode::SharedMap
+    } else {
+        FeatureMode::PerArea
+    };
+    let backend = |e: mesa_similarity::SimilarityError| CoreError::Backend {
+        backend: "similarity".into(),
+        message: e.to_string(),
+    };
+    Ok(match kind {
+        SimilarityKind::Learned => {
+            let model = Arc::new(LearnedModel::load(model_dir, dev).with_context(|| {
+                format!(
+                    "loading the learned similarity from {}",
+                    model_dir.display()
+                )
+            })?);
+            Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+                let s =
+                    LearnedSimilarity::new(Arc::clone(&backbone), Arc::clone(&model), i0, i1, mode)
+                        .map_err(backend)?;
+                Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+            })
+        }
+        SimilarityKind::Coverage => Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+            let s = CoverageSimilarity::new(Arc::clone(&backbone), i0, i1, area, mode, coverage)
+                .map_err(backend)?;
+            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+        }),
+        SimilarityKind::Descriptor => Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+            let s = DescriptorSimilarity::new(
+                Arc::clone(&backbone),
+                i0,
+                i1,
+                area,
+                mode,
+                descriptor_calibration,
+            )
+            .map_err(backend)?;
+            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+        }),
+    })
+}
+
+/// The pipeline configuration from the arguments.
+fn pipeline_config(args: &Args) -> anyhow::Result<AreaMatcherConfig> {
+    let mut config = match &args.config {
+        Some(p) => {
+            let text =
+                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
+            serde_json::from_str(&text)
+                .with_context(|| format!("{}: not a pipeline configuration", p.display()))?
+        }
+        None => AreaMatcherConfig::preset(&args.preset)?,
+    };
+    let m = &mut config.matcher;
+    m.refine_self |= args.refine == Refine::SelfOnly;
+    m.no_abn |= args.no_abn;
+    m.dense_csd |= args.dense_csd;
+    m.union |= args.union;
+    Ok(config)
+}
+
+/// Runs `mesa match`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let config = pipeline_config(&args)?;
+    let frame = config.graph.graph_frame;
+    let image0 = viz::load_rgb(&args.image0)?;
+    let image1 = viz::load_rgb(&args.image1)?;
+    let model_dir = args.model.clone().unwrap_or_else(default_model_dir);
+    let card = ModelCard::load(&model_dir).with_context(|| {
+        format!(
+            "reading the similarity model card in {}",
+            model_dir.display()
+        )
+    })?;
+    let kind = args.similarity.unwrap_or_else(|| default_similarity(&card));
+    let dev = device(args.device)?;
+    let factory = similarity_factory(kind, &model_dir, &card, dev, args.shared_features)?;
+    let matcher = AreaMatcher::new(config, factory)?;
+    let result: PairAreaMatches = match (&args.masks0, &args.masks1) {
+        (Some(m0), Some(m1)) => {
+            let masks0 = load_masks(m0, &image0, frame)?;
+            let masks1 = load_masks(m1, &image1, frame)?;
+            matcher.match_areas(&image0, &image1, &masks0, &masks1)?
+        }
+        _ => {
+            let seg = Segmenter::new(SegmenterConfig {
+                graph_frame: frame,
+                ..SegmenterConfig::default()
+            });
+            matcher.match_areas_segmenting(&image0, &image1, &seg)?
+        }
+    };
+    let correspondences = if args.points {
+        let xfeat = mesa_xfeat::XFeat::load(None, dev)?;
+        let mut point_matcher = mesa_xfeat::XFeatMatcher::new(xfeat);
+        point_matcher.top_k = args.top_k;
+        let points = A2pm::new(A2pmConfig::default()).match_points(
+            &image0,
+            &image1,
+            &result,
+            &mut point_matcher,
+        )?;
+        Some(
+            points
+                .merged
+                .iter()
+                .map(|c| [c.x0, c.y0, c.x1, c.y1, c.score])
+                .collect(),
+        )
+    } else {
+        None
+    };
+    let out = Output {
+        image0: ImageInfo {
+            path: args.image0.display().to_string(),
+            width: image0.width(),
+            height: image0.height(),
+        },
+        image1: ImageInfo {
+            path: args.image1.display().to_string(),
+            width: image1.width(),
+            height: image1.height(),
+        },
+        similarity: match kind {
+            SimilarityKind::Learned => "learned",
+            SimilarityKind::Coverage => "coverage",
+            SimilarityKind::Descriptor => "descriptor",
+        },
+        matches: &result.matches,
+        stats: &result.stats,
+        correspondences,
+    };
+    let json = serde_json::to_string_pretty(&out).map_err(|e| Internal(e.to_string()))?;
+    std::fs::write(&args.out, json + "\n")
+        .with_context(|| format!("writing {}", args.out.display()))?;
+    tracing::info!(timings_ms = ?result.stats.timings_ms, "stage timings");
+    println!(
+        "{} matches ({} similarity; nodes {}/{}, {} similarities computed, {} pruned) -> {}",
+        result.matches.len(),
+        out.similarity,
+        result.stats.nodes0,
+        result.stats.nodes1,
+        result.stats.similarity_calls,
+        result.stats.pruned,
+        args.out.display()
+    );
+    if let Some(p) = &args.viz {
+        let canvas = crate::viz_match::side_by_side(&image0, &image1, &result.matches);
+        crate::viz_match::save_png(p, &canvas)?;
+        println!("viz: {}", p.display());
+    }
+    Ok(())
+}
