@@ -16,6 +16,7 @@ mod paths;
 mod setup;
 mod synth;
 mod test;
+mod train;
 
 #[derive(Parser, Debug)]
 #[command(name = "cargo xtask", about = "mesa-rs project automation")]
@@ -38,6 +39,8 @@ enum Command {
     Maxflow(maxflow::Args),
     /// Pose AUC@5/10/20 (percent) from a file of `name R_err t_err` lines (degrees).
     Auc(auc::Args),
+    /// Train the learned area-similarity head (arguments go to the trainer).
+    TrainSimilarity(train::Args),
     /// Run benchmarks that compare against external implementations.
     Bench(bench::Args),
 }
@@ -62,6 +65,7 @@ fn main() -> ExitCode {
         Command::Maxflow(a) => maxflow::run(a),
         Command::Auc(a) => auc::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::TrainSimilarity(a) => train::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

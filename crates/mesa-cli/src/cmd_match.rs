@@ -49,22 +49,9 @@ pub enum Refine {
     SelfOnly,
 }
 
-/// Arguments of `mesa match`.
-#[derive(clap::Args, Debug)]
-pub struct Args {
-    /// First image.
-    pub image0: PathBuf,
-    /// Second image.
-    pub image1: PathBuf,
-    /// Masks of the first image (SAM folder, COCO RLE JSON, label PNG or .npy).
-    #[arg(long, requires = "masks1")]
-    pub masks0: Option<PathBuf>,
-    /// Masks of the second image.
-    #[arg(long, requires = "masks0")]
-    pub masks1: Option<PathBuf>,
-    /// Segment with the built-in segmenter (the default when no masks are given).
-    #[arg(long, value_parser = ["builtin"], conflicts_with = "masks0")]
-    pub segmenter: Option<String>,
+/// Matcher options shared by `mesa match` and `mesa batch`.
+#[derive(clap::Args, Debug, Clone)]
+pub struct MatchOptions {
     /// Area similarity backend (default: the best one recorded in the shipped model card).
     #[arg(long, value_enum)]
     pub similarity: Option<SimilarityKind>,
@@ -101,6 +88,27 @@ pub struct Args {
     /// Keypoints per crop for --points.
     #[arg(long, default_value_t = 2048)]
     pub top_k: usize,
+}
+
+/// Arguments of `mesa match`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// First image.
+    pub image0: PathBuf,
+    /// Second image.
+    pub image1: PathBuf,
+    /// Masks of the first image (SAM folder, COCO RLE JSON, label PNG or .npy).
+    #[arg(long, requires = "masks1")]
+    pub masks0: Option<PathBuf>,
+    /// Masks of the second image.
+    #[arg(long, requires = "masks0")]
+    pub masks1: Option<PathBuf>,
+    /// Segment with the built-in segmenter (the default when no masks are given).
+    #[arg(long, value_parser = ["builtin"], conflicts_with = "masks0")]
+    pub segmenter: Option<String>,
+    /// Matcher options.
+    #[command(flatten)]
+    pub options: MatchOptions,
     /// Output JSON.
     #[arg(long)]
     pub out: PathBuf,
@@ -240,7 +248,7 @@ pub fn similarity_factory(
 }
 
 /// The pipeline configuration from the arguments.
-fn pipeline_config(args: &Args) -> anyhow::Result<AreaMatcherConfig> {
+fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
     let mut config = match &args.config {
         Some(p) => {
             let text =
@@ -258,93 +266,163 @@ fn pipeline_config(args: &Args) -> anyhow::Result<AreaMatcherConfig> {
     Ok(config)
 }
 
-/// Runs `mesa match`.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let config = pipeline_config(&args)?;
-    let frame = config.graph.graph_frame;
-    let image0 = viz::load_rgb(&args.image0)?;
-    let image1 = viz::load_rgb(&args.image1)?;
-    let model_dir = args.model.clone().unwrap_or_else(default_model_dir);
-    let card = ModelCard::load(&model_dir).with_context(|| {
-        format!(
-            "reading the similarity model card in {}",
-            model_dir.display()
-        )
-    })?;
-    let kind = args.similarity.unwrap_or_else(|| default_similarity(&card));
-    let dev = device(args.device)?;
-    let factory = similarity_factory(kind, &model_dir, &card, dev, args.shared_features)?;
-    let matcher = AreaMatcher::new(config, factory)?;
-    let result: PairAreaMatches = match (&args.masks0, &args.masks1) {
-        (Some(m0), Some(m1)) => {
-            let masks0 = load_masks(m0, &image0, frame)?;
-            let masks1 = load_masks(m1, &image1, frame)?;
-            matcher.match_areas(&image0, &image1, &masks0, &masks1)?
-        }
-        _ => {
-            let seg = Segmenter::new(SegmenterConfig {
-                graph_frame: frame,
-                ..SegmenterConfig::default()
-            });
-            matcher.match_areas_segmenting(&image0, &image1, &seg)?
-        }
-    };
-    let correspondences = if args.points {
-        let xfeat = mesa_xfeat::XFeat::load(None, dev)?;
-        let mut point_matcher = mesa_xfeat::XFeatMatcher::new(xfeat);
-        point_matcher.top_k = args.top_k;
-        let points = A2pm::new(A2pmConfig::default()).match_points(
-            &image0,
-            &image1,
-            &result,
-            &mut point_matcher,
-        )?;
-        Some(
-            points
-                .merged
-                .iter()
-                .map(|c| [c.x0, c.y0, c.x1, c.y1, c.score])
-                .collect(),
-        )
-    } else {
-        None
-    };
-    let out = Output {
-        image0: ImageInfo {
-            path: args.image0.display().to_string(),
-            width: image0.width(),
-            height: image0.height(),
-        },
-        image1: ImageInfo {
-            path: args.image1.display().to_string(),
-            width: image1.width(),
-            height: image1.height(),
-        },
-        similarity: match kind {
+/// A prepared pipeline: configuration, similarity backend and (optionally) the point matcher,
+/// loaded once and reused for every pair.
+pub struct Pipeline {
+    matcher: AreaMatcher,
+    frame: Size,
+    kind: SimilarityKind,
+    points: Option<mesa_xfeat::XFeatMatcher>,
+}
+
+/// One matched pair: the §9 JSON and what it was made from.
+pub struct PairOutput {
+    /// The JSON text (design §9).
+    pub json: String,
+    /// The matches.
+    pub result: PairAreaMatches,
+    /// The two images.
+    pub images: (RgbImage, RgbImage),
+}
+
+impl Pipeline {
+    /// Loads everything `options` asks for.
+    pub fn new(options: &MatchOptions) -> anyhow::Result<Self> {
+        let config = pipeline_config(options)?;
+        let frame = config.graph.graph_frame;
+        let model_dir = options.model.clone().unwrap_or_else(default_model_dir);
+        let card = ModelCard::load(&model_dir).with_context(|| {
+            format!(
+                "reading the similarity model card in {}",
+                model_dir.display()
+            )
+        })?;
+        let kind = options
+            .similarity
+            .unwrap_or_else(|| default_similarity(&card));
+        let dev = device(options.device)?;
+        let factory = similarity_factory(kind, &model_dir, &card, dev, options.shared_features)?;
+        let matcher = AreaMatcher::new(config, factory)?;
+        let points = if options.points {
+            let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);
+            m.top_k = options.top_k;
+            Some(m)
+        } else {
+            None
+        };
+        Ok(Self {
+            matcher,
+            frame,
+            kind,
+            points,
+        })
+    }
+
+    /// Matches one pair; `masks` = `None` segments with the built-in segmenter.
+    pub fn run_pair(
+        &mut self,
+        image0_path: &Path,
+        image1_path: &Path,
+        masks: Option<(&Path, &Path)>,
+    ) -> anyhow::Result<PairOutput> {
+        let image0 = viz::load_rgb(image0_path)?;
+        let image1 = viz::load_rgb(image1_path)?;
+        let result: PairAreaMatches = match masks {
+            Some((m0, m1)) => {
+                let masks0 = load_masks(m0, &image0, self.frame)?;
+                let masks1 = load_masks(m1, &image1, self.frame)?;
+                self.matcher
+                    .match_areas(&image0, &image1, &masks0, &masks1)?
+            }
+            None => {
+                let seg = Segmenter::new(SegmenterConfig {
+                    graph_frame: self.frame,
+                    ..SegmenterConfig::default()
+                });
+                self.matcher
+                    .match_areas_segmenting(&image0, &image1, &seg)?
+            }
+        };
+        let correspondences = match self.points.as_mut() {
+            Some(point_matcher) => {
+                let points = A2pm::new(A2pmConfig::default()).match_points(
+                    &image0,
+                    &image1,
+                    &result,
+                    point_matcher,
+                )?;
+                Some(
+                    points
+                        .merged
+                        .iter()
+                        .map(|c| [c.x0, c.y0, c.x1, c.y1, c.score])
+                        .collect(),
+                )
+            }
+            None => None,
+        };
+        let out = Output {
+            image0: ImageInfo {
+                path: image0_path.display().to_string(),
+                width: image0.width(),
+                height: image0.height(),
+            },
+            image1: ImageInfo {
+                path: image1_path.display().to_string(),
+                width: image1.width(),
+                height: image1.height(),
+            },
+            similarity: match self.kind {
+                SimilarityKind::Learned => "learned",
+                SimilarityKind::Coverage => "coverage",
+                SimilarityKind::Descriptor => "descriptor",
+            },
+            matches: &result.matches,
+            stats: &result.stats,
+            correspondences,
+        };
+        let json = serde_json::to_string_pretty(&out).map_err(|e| Internal(e.to_string()))? + "\n";
+        tracing::info!(timings_ms = ?result.stats.timings_ms, "stage timings");
+        Ok(PairOutput {
+            json,
+            result,
+            images: (image0, image1),
+        })
+    }
+
+    /// The similarity backend in use.
+    pub fn similarity_name(&self) -> &'static str {
+        match self.kind {
             SimilarityKind::Learned => "learned",
             SimilarityKind::Coverage => "coverage",
             SimilarityKind::Descriptor => "descriptor",
-        },
-        matches: &result.matches,
-        stats: &result.stats,
-        correspondences,
+        }
+    }
+}
+
+/// Runs `mesa match`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let mut pipeline = Pipeline::new(&args.options)?;
+    let masks = match (&args.masks0, &args.masks1) {
+        (Some(m0), Some(m1)) => Some((m0.as_path(), m1.as_path())),
+        _ => None,
     };
-    let json = serde_json::to_string_pretty(&out).map_err(|e| Internal(e.to_string()))?;
-    std::fs::write(&args.out, json + "\n")
+    let out = pipeline.run_pair(&args.image0, &args.image1, masks)?;
+    std::fs::write(&args.out, &out.json)
         .with_context(|| format!("writing {}", args.out.display()))?;
-    tracing::info!(timings_ms = ?result.stats.timings_ms, "stage timings");
+    let r = &out.result;
     println!(
         "{} matches ({} similarity; nodes {}/{}, {} similarities computed, {} pruned) -> {}",
-        result.matches.len(),
-        out.similarity,
-        result.stats.nodes0,
-        result.stats.nodes1,
-        result.stats.similarity_calls,
-        result.stats.pruned,
+        r.matches.len(),
+        pipeline.similarity_name(),
+        r.stats.nodes0,
+        r.stats.nodes1,
+        r.stats.similarity_calls,
+        r.stats.pruned,
         args.out.display()
     );
     if let Some(p) = &args.viz {
-        let canvas = crate::viz_match::side_by_side(&image0, &image1, &result.matches);
+        let canvas = crate::viz_match::side_by_side(&out.images.0, &out.images.1, &r.matches);
         crate::viz_match::save_png(p, &canvas)?;
         println!("viz: {}", p.display());
     }

@@ -5,6 +5,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[cfg(feature = "torch")]
+mod cmd_batch;
+#[cfg(feature = "torch")]
 mod cmd_features;
 mod cmd_graph;
 mod cmd_masks;
@@ -41,6 +43,9 @@ enum Command {
     /// Match the areas of two images (MESA), optionally with A2PM point matches.
     #[cfg(feature = "torch")]
     Match(Box<cmd_match::Args>),
+    /// Match many pairs (`mesa match` per line of a pairs file); resumable, sharded, parallel.
+    #[cfg(feature = "torch")]
+    Batch(Box<cmd_batch::Args>),
     /// XFeat keypoints and descriptors of one image.
     #[cfg(feature = "torch")]
     Features(cmd_features::Args),
@@ -68,6 +73,8 @@ fn main() -> ExitCode {
         Command::Graph(a) => cmd_graph::run(a),
         #[cfg(feature = "torch")]
         Command::Match(a) => cmd_match::run(*a),
+        #[cfg(feature = "torch")]
+        Command::Batch(a) => cmd_batch::run(*a),
         #[cfg(feature = "torch")]
         Command::Features(a) => cmd_features::run(a),
         #[cfg(feature = "torch")]

@@ -1,0 +1,195 @@
+//! `mesa match` and `mesa batch` end to end (the binary) on a synthetic scene with its exact
+//! instance masks, plus bad inputs.
+#![cfg(feature = "torch")]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn mesa() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_mesa"))
+}
+
+fn dir(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join("cli_match")
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn weights_present() -> bool {
+    let p = mesa_xfeat::resolve_weights_path(None);
+    if !p.exists() {
+        eprintln!(
+            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
+            p.display()
+        );
+    }
+    p.exists()
+}
+
+/// Renders a synthetic pair with its exact masks into `d`: (view0, view1, masks0, masks1).
+fn synthetic_pair(d: &Path) -> [PathBuf; 4] {
+    let pair = mesa_synth::generate_pair(
+        3,
+        &mesa_synth::PairParams::new(mesa_synth::Viewpoint::Small),
+    )
+    .unwrap();
+    let views = pair.render(&mesa_synth::PhotoSet::default());
+    let mut out = Vec::new();
+    for (i, v) in views.iter().enumerate() {
+        let img = d.join(format!("view{i}.png"));
+        mesa_synth::io::write_rgb_png(&img, &v.colour).unwrap();
+        out.push(img);
+    }
+    for (i, v) in views.iter().enumerate() {
+        let (mut masks, surfaces) = mesa_synth::io::view_masks(&pair.scene, v);
+        masks.entries.extend(surfaces.entries);
+        let p = d.join(format!("masks{i}.json"));
+        mesa_masks::write_coco_rle_json(&p, &masks).unwrap();
+        out.push(p);
+    }
+    [
+        out[0].clone(),
+        out[1].clone(),
+        out[2].clone(),
+        out[3].clone(),
+    ]
+}
+
+#[test]
+fn match_writes_section9_json_and_is_deterministic() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("match");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    let run = |out: &Path| {
+        let o = mesa()
+            .arg("match")
+            .args([&v0, &v1])
+            .arg("--masks0")
+            .arg(&m0)
+            .arg("--masks1")
+            .arg(&m1)
+            .arg("--out")
+            .arg(out)
+            .arg("--viz")
+            .arg(d.join("m.png"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out).unwrap()).unwrap();
+        v
+    };
+    let a = run(&d.join("a.json"));
+    let b = run(&d.join("b.json"));
+    for key in ["image0", "image1", "matches", "stats"] {
+        assert!(a.get(key).is_some(), "missing {key}");
+    }
+    let matches = a["matches"].as_array().unwrap();
+    assert!(!matches.is_empty(), "no matches on an easy synthetic pair");
+    for m in matches {
+        for k in ["box0", "box1", "energy", "similarity", "directions"] {
+            assert!(m.get(k).is_some(), "match lacks {k}");
+        }
+    }
+    assert_eq!(a["matches"], b["matches"], "reruns differ");
+    assert!(d.join("m.png").exists());
+}
+
+#[test]
+fn match_rejects_masks_of_the_wrong_image_with_exit_2() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("wrong");
+    let [v0, v1, m0, _] = synthetic_pair(&d);
+    // A 100×30 label map cannot be a resize of a 640×480 image.
+    let bad = d.join("bad.png");
+    image::GrayImage::from_pixel(100, 30, image::Luma([1u8]))
+        .save(&bad)
+        .unwrap();
+    let o = mesa()
+        .arg("match")
+        .args([&v0, &v1])
+        .arg("--masks0")
+        .arg(&m0)
+        .arg("--masks1")
+        .arg(&bad)
+        .arg("--out")
+        .arg(d.join("x.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bad.png"));
+}
+
+#[test]
+fn batch_reports_bad_pair_keeps_good_ones_and_resumes() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("batch");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    let pairs = d.join("pairs.txt");
+    std::fs::write(
+        &pairs,
+        format!(
+            "# good, bad, good reversed\n{} {} {} {}\nmissing.png {}\n{} {} {} {}\n",
+            v0.display(),
+            v1.display(),
+            m0.display(),
+            m1.display(),
+            v1.display(),
+            v1.display(),
+            v0.display(),
+            m1.display(),
+            m0.display()
+        ),
+    )
+    .unwrap();
+    let out = d.join("out");
+    let o = mesa()
+        .arg("batch")
+        .arg("--pairs")
+        .arg(&pairs)
+        .arg("--out-dir")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "a failed pair must give exit 2");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("missing.png"));
+    assert!(out.join("pair_00002.json").exists() && out.join("pair_00004.json").exists());
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("batch_summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["done"], serde_json::json!([2, 4]));
+    assert_eq!(summary["failed"][0]["line"], 3);
+    // --resume recomputes nothing that finished.
+    let before = std::fs::metadata(out.join("pair_00002.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let o = mesa()
+        .arg("batch")
+        .arg("--pairs")
+        .arg(&pairs)
+        .arg("--out-dir")
+        .arg(&out)
+        .arg("--resume")
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let after = std::fs::metadata(out.join("pair_00002.json"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("batch_summary.json")).unwrap())
+            .unwrap();
+    assert_eq!(summary["skipped"], serde_json::json!([2, 4]));
+}
