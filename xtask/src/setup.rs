@@ -54,6 +54,12 @@ pub const PACKAGES: &[Package] = &[
         no_deps: true,
         purpose: "max-flow benchmark oracle",
     },
+    Package {
+        name: "opencv-python-headless",
+        version: "4.14.0.94",
+        no_deps: true,
+        purpose: "two-view pose oracle",
+    },
 ];
 
 /// Arguments of `cargo xtask setup`.
@@ -72,12 +78,13 @@ pub fn run(args: Args) -> Result<u8> {
     Ok(0)
 }
 
-/// Whether setup has run completely in this checkout (cheap check, no Python started).
+/// Whether setup has run completely in this checkout with the current package list (cheap
+/// check, no Python started).
 pub fn is_complete() -> bool {
     paths::venv_python().exists()
         && paths::libtorch_link().join("lib").exists()
         && paths::weights_dir().join("xfeat.safetensors").exists()
-        && stamp_path().exists()
+        && std::fs::read_to_string(stamp_path()).is_ok_and(|s| s == stamp_contents())
 }
 
 fn stamp_path() -> PathBuf {
@@ -111,15 +118,8 @@ pub fn ensure(args: &Args) -> Result<()> {
     }
 
     step(2, steps, "PyPI packages");
-    let stamp_ok = std::fs::read_to_string(stamp_path())
-        .map(|s| s == stamp_contents())
-        .unwrap_or(false);
     for p in PACKAGES {
         let have = installed_version(&python, p.name);
-        if !args.force && stamp_ok && have.as_deref() == Some(p.version) {
-            println!("      {}=={} present ({})", p.name, p.version, p.purpose);
-            continue;
-        }
         if !args.force && have.as_deref() == Some(p.version) {
             println!("      {}=={} present ({})", p.name, p.version, p.purpose);
             continue;
