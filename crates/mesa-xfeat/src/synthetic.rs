@@ -44,7 +44,7 @@ pub fn draw(width: u32, height: u32, dx: i64, dy: i64) -> RgbImage {
                 (80 + (v * 4).rem_euclid(112)) as u8,
             ];
             let cell = hash(u.div_euclid(6) + 1000, v.div_euclid(6) + 1000);
-            if cell % 3 == 0 {
+            if cell.is_multiple_of(3) {
                 let t = (cell >> 8) & 255;
                 rgb = [t as u8, ((t * 3) & 255) as u8, (255 - t) as u8];
             }
