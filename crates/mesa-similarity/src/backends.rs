@@ -48,7 +48,7 @@ impl<B: DenseBackbone> AreaFeatures<B> {
         area: AreaImageConfig,
         mode: FeatureMode,
     ) -> Result<Self, SimilarityError> {
-        if area.area_px < 32 || area.area_px % 32 != 0 {
+        if area.area_px < 32 || !area.area_px.is_multiple_of(32) {
             return Err(SimilarityError::BadParameter {
                 name: "area_px",
                 message: format!("{} is not a positive multiple of 32", area.area_px),

@@ -168,6 +168,6 @@ mod tests {
             a > 0.0 && (centre - 0.5).abs() < 0.05,
             "a {a} centre {centre}"
         );
-        assert!(fit_logistic(&raw, &vec![true; 200]).is_none());
+        assert!(fit_logistic(&raw, &[true; 200]).is_none());
     }
 }

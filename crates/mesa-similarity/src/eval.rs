@@ -408,7 +408,7 @@ pub fn figures(pairs: &[EvalAreaPair], raw: &[f32], calibration: &Calibration) -
 pub fn calibration_set(raw: &[f32], overlap: &[f32]) -> (Vec<f32>, Vec<bool>) {
     raw.iter()
         .zip(overlap)
-        .filter(|(_, &o)| o > 0.3 || o < 0.05)
+        .filter(|(_, &o)| !(0.05..=0.3).contains(&o))
         .map(|(&s, &o)| (s, o > 0.3))
         .unzip()
 }

@@ -93,8 +93,9 @@ impl Homography {
             for r in 0..8 {
                 if r != col {
                     let f = a[r][col] / a[col][col];
-                    for c in col..9 {
-                        a[r][c] -= f * a[col][c];
+                    let pivot_row = a[col];
+                    for (x, p) in a[r].iter_mut().zip(pivot_row.iter()).skip(col) {
+                        *x -= f * p;
                     }
                 }
             }

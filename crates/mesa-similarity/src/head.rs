@@ -190,8 +190,8 @@ impl SimilarityHead {
         let mut x1 = self.desc_proj.forward(desc1) + pe1;
         if self.config.use_evidence {
             let (e0, e1) = correlation_evidence(desc0, desc1, self.config.evidence_temperature);
-            x0 = x0 + self.evid2.forward(&self.evid1.forward(&e0).relu());
-            x1 = x1 + self.evid2.forward(&self.evid1.forward(&e1).relu());
+            x0 += self.evid2.forward(&self.evid1.forward(&e0).relu());
+            x1 += self.evid2.forward(&self.evid1.forward(&e1).relu());
         }
         for (sl, cl) in self.self_layers.iter().zip(&self.cross_layers) {
             x0 = sl.forward(&x0, &x0);

@@ -12,6 +12,8 @@
 //! in the model card). [`data`] and [`geometry`] make training/evaluation pairs; the binary
 //! `train_similarity` trains and evaluates the head. See `docs/similarity.md`.
 #![warn(missing_docs)]
+// `!(x > t)` is used on purpose so that NaN fails the test.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 pub mod area;
 pub mod backbone;

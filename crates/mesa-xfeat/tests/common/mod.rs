@@ -63,6 +63,7 @@ pub fn assert_close(what: &str, a: &Tensor, b: &Tensor, rel: f64) {
 
 /// Compares our sparse features with the reference's: identical keypoint sets (ties at the
 /// top-k boundary allowed), scores and descriptors within `rel` relative.
+#[allow(clippy::too_many_arguments)]
 pub fn assert_same_features(
     what: &str,
     ours_kp: &[[f32; 2]],
