@@ -282,7 +282,8 @@ pub fn sample_box_pair(
                 };
                 let dx = rng.random_range(-shift..=shift) * w;
                 let dy = rng.random_range(-shift..=shift) * h;
-                let s = (rng.random_range(-sc..=sc)).exp();
+                let s: f32 = rng.random_range(-sc..=sc);
+                let s = s.exp();
                 let (cx, cy) = c.centre();
                 let b1 = BoxF::from_centre(cx + dx, cy + dy, w * s, h * s).clamp_to(size1);
                 if b1.width() >= 32.0 && b1.height() >= 32.0 {
