@@ -178,6 +178,10 @@ pub fn load_masks(path: &Path, image: &RgbImage, frame: Size) -> anyhow::Result<
 }
 
 /// Builds the similarity factory for `kind`.
+///
+/// The backbone and model are shared by the factory's similarities within one thread (tch
+/// tensors are not `Sync`); `mesa batch` builds one pipeline per worker thread.
+#[allow(clippy::arc_with_non_send_sync)]
 pub fn similarity_factory(
     kind: SimilarityKind,
     model_dir: &Path,

@@ -1,6 +1,9 @@
 //! Backend behaviour with the training-free random-projection stand-in backbone (always runs)
 //! and with XFeat + the shipped head (runs when the weights exist, skipped loudly otherwise).
 
+// The backbone and model are shared within one thread only (tch tensors are not Sync).
+#![allow(clippy::arc_with_non_send_sync)]
+
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
@@ -24,7 +27,7 @@ fn texture(seed: u64, w: u32, h: u32) -> RgbImage {
             (
                 rng.random_range(0.02..0.35),
                 rng.random_range(-1.0..1.0f32),
-                rng.random_range(0.0..6.28),
+                rng.random_range(0.0..std::f32::consts::TAU),
                 rng.random_range(0.2..1.0),
             )
         })

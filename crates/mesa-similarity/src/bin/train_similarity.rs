@@ -3,6 +3,8 @@
 //! evaluates on held-out sets and writes `head.safetensors` + `card.json` into `--out`.
 //!
 //! `cargo xtask train-similarity` shells out to this binary.
+// The backbone and model are shared within one thread only (tch tensors are not Sync).
+#![allow(clippy::arc_with_non_send_sync)]
 
 use std::path::PathBuf;
 use std::sync::Arc;
