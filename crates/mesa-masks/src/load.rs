@@ -605,7 +605,51 @@ const NPY: &str = "NumPy .npy";
 
 /// Checks the header's `shape` before npyz reads it: every dimension a number, the product
 /// not overflowing and not above the byte count (each element takes at least one byte).
+/// Deepest bracket nesting allowed in an `.npy` header. A valid header (a dict with a shape tuple
+/// and a plain dtype string) nests 2 deep; npyz's header parser takes exponential time on deeply
+/// nested brackets (found by fuzzing: 48 `[` took seconds), so deeper headers are refused first.
+const NPY_MAX_HEADER_NESTING: usize = 8;
+
+/// The header text of an `.npy` file (between the length field and the data), when the length
+/// field is readable.
+fn npy_header(bytes: &[u8]) -> Option<&[u8]> {
+    let major = *bytes.get(6)?;
+    let (start, len) = if major == 1 {
+        (
+            10,
+            u16::from_le_bytes([*bytes.get(8)?, *bytes.get(9)?]) as usize,
+        )
+    } else {
+        let b = bytes.get(8..12)?;
+        (
+            12usize,
+            u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize,
+        )
+    };
+    bytes.get(start..start.checked_add(len)?.min(bytes.len()))
+}
+
 fn precheck_npy_shape(path: &Path, bytes: &[u8]) -> Result<(), MaskError> {
+    if let Some(header) = npy_header(bytes) {
+        let (mut depth, mut deepest) = (0usize, 0usize);
+        for &c in header {
+            match c {
+                b'(' | b'[' | b'{' => {
+                    depth += 1;
+                    deepest = deepest.max(depth);
+                }
+                b')' | b']' | b'}' => depth = depth.saturating_sub(1),
+                _ => {}
+            }
+        }
+        if deepest > NPY_MAX_HEADER_NESTING {
+            return Err(MaskError::corrupt(
+                path,
+                NPY,
+                format!("the header nests brackets {deepest} deep (at most {NPY_MAX_HEADER_NESTING} allowed)"),
+            ));
+        }
+    }
     let head = &bytes[..bytes.len().min(4096)];
     let text = String::from_utf8_lossy(head);
     let Some(start) = text.find("'shape'") else {

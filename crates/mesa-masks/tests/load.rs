@@ -518,3 +518,26 @@ fn scannet_label_maps() {
     }
     assert_eq!(n, 16);
 }
+
+/// Found by `cargo fuzz` (target `npy`): a header of nested brackets made npyz's header parser
+/// take seconds; it must be refused at once, naming the file.
+#[test]
+fn npy_header_with_deeply_nested_brackets_is_refused_quickly() {
+    let dir = temp_dir("npy-nesting");
+    let path = dir.join("nested.npy");
+    let mut header = String::from("{'descr': '|b1', 'fortran_order': False, 'shape': ");
+    header.push_str(&"[".repeat(48));
+    header.push_str("(2, 2), }");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(&[1, 0, 0, 1]);
+    std::fs::write(&path, &bytes).unwrap();
+    let e = load(&path, &LoadOptions::default()).unwrap_err();
+    assert_names(&e, &path);
+    assert!(e.to_string().contains("nests brackets"), "{e}");
+}
