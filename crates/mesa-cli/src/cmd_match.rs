@@ -376,11 +376,7 @@ impl Pipeline {
                 width: image1.width(),
                 height: image1.height(),
             },
-            similarity: match self.kind {
-                SimilarityKind::Learned => "learned",
-                SimilarityKind::Coverage => "coverage",
-                SimilarityKind::Descriptor => "descriptor",
-            },
+            similarity: self.similarity_name(),
             matches: &result.matches,
             stats: &result.stats,
             correspondences,
