@@ -95,18 +95,16 @@ pub fn match_points_in_areas(
     config: &A2pmConfig,
 ) -> Result<PointMatches, A2pmError> {
     let _span = tracing::info_span!("a2pm", areas = area_pairs_in_image.len()).entered();
+    let crop_size = config.crop.crop_size;
+    if crop_size.width == 0 || crop_size.height == 0 {
+        return Err(A2pmError::ZeroCropSize(crop_size.width, crop_size.height));
+    }
     let mut per_area = Vec::with_capacity(area_pairs_in_image.len());
     for (index, (box0, box1)) in area_pairs_in_image.iter().enumerate() {
         let crop0 = plan_crop(*box0, image0.size(), &config.crop)
             .ok_or_else(|| invalid(index, *box0, image0))?;
         let crop1 = plan_crop(*box1, image1.size(), &config.crop)
             .ok_or_else(|| invalid(index, *box1, image1))?;
-        if config.crop.crop_size.width == 0 || config.crop.crop_size.height == 0 {
-            return Err(A2pmError::ZeroCropSize(
-                config.crop.crop_size.width,
-                config.crop.crop_size.height,
-            ));
-        }
         let pixels0 = cut_crop(image0, &crop0);
         let pixels1 = cut_crop(image1, &crop1);
         let in_crops = matcher
@@ -158,5 +156,85 @@ fn invalid(index: usize, box_in_image: BoxF, image: &RgbImage) -> A2pmError {
         box_in_image,
         width: image.width(),
         height: image.height(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mesa_core::Size;
+
+    /// Matches each crop's centre to the other crop's centre.
+    struct CentreMatcher;
+
+    impl PointMatcher for CentreMatcher {
+        fn name(&self) -> &str {
+            "centre"
+        }
+        fn match_pair(
+            &mut self,
+            c0: &RgbImage,
+            c1: &RgbImage,
+        ) -> Result<Vec<Correspondence>, CoreError> {
+            let (x0, y0) = (c0.width() as f32 / 2.0, c0.height() as f32 / 2.0);
+            let (x1, y1) = (c1.width() as f32 / 2.0, c1.height() as f32 / 2.0);
+            Ok(vec![Correspondence {
+                x0,
+                y0,
+                x1,
+                y1,
+                score: 1.0,
+            }])
+        }
+    }
+
+    #[test]
+    fn matches_come_back_in_image_frames() {
+        let (img0, img1) = (RgbImage::black(640, 480), RgbImage::black(1280, 960));
+        let pairs = [(
+            BoxF::new(100.0, 100.0, 200.0, 200.0),
+            BoxF::new(400.0, 300.0, 600.0, 500.0),
+        )];
+        let out = match_points_in_areas(
+            &img0,
+            &img1,
+            &pairs,
+            &mut CentreMatcher,
+            &A2pmConfig::default(),
+        )
+        .unwrap();
+        let c = out.merged[0];
+        // ARPM keeps the box centre (no clipping here): crop centre ↦ area centre.
+        assert!(
+            (c.x0 - 150.0).abs() < 1e-3 && (c.y0 - 150.0).abs() < 1e-3,
+            "{c:?}"
+        );
+        assert!(
+            (c.x1 - 500.0).abs() < 1e-3 && (c.y1 - 400.0).abs() < 1e-3,
+            "{c:?}"
+        );
+    }
+
+    #[test]
+    fn zero_crop_size_and_bad_boxes_are_errors() {
+        let img = RgbImage::black(64, 48);
+        let good = (
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+            BoxF::new(0.0, 0.0, 10.0, 10.0),
+        );
+        let mut cfg = A2pmConfig::default();
+        cfg.crop.crop_size = Size::new(0, 640);
+        let e = match_points_in_areas(&img, &img, &[good], &mut CentreMatcher, &cfg).unwrap_err();
+        assert!(matches!(e, A2pmError::ZeroCropSize(0, 640)), "{e}");
+        let bad = (BoxF::new(f32::NAN, 0.0, 10.0, 10.0), good.1);
+        let e = match_points_in_areas(
+            &img,
+            &img,
+            &[good, bad],
+            &mut CentreMatcher,
+            &A2pmConfig::default(),
+        )
+        .unwrap_err();
+        assert!(e.to_string().starts_with("area 1:"), "{e}");
     }
 }
