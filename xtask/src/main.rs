@@ -17,6 +17,7 @@ mod setup;
 mod synth;
 mod test;
 mod train;
+mod eval;
 
 #[derive(Parser, Debug)]
 #[command(name = "cargo xtask", about = "mesa-rs project automation")]
@@ -39,6 +40,9 @@ enum Command {
     Maxflow(maxflow::Args),
     /// Pose AUC@5/10/20 (percent) from a file of `name R_err t_err` lines (degrees).
     Auc(auc::Args),
+    /// Area-matching evaluation of `mesa batch` on sets with GT (oxford-boat, oxford-graf,
+    /// rgbd-kinect, synthetic, all).
+    Eval(eval::Args),
     /// Train the learned area-similarity head (arguments go to the trainer).
     TrainSimilarity(train::Args),
     /// Run benchmarks that compare against external implementations.
@@ -66,6 +70,7 @@ fn main() -> ExitCode {
         Command::Auc(a) => auc::run(a),
         Command::Bench(a) => bench::run(a),
         Command::TrainSimilarity(a) => train::run(a),
+        Command::Eval(a) => eval::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),

@@ -8,6 +8,7 @@ use mesa::{A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, PairAreaMatches, Si
 use mesa_core::{AreaSimilarity, CoreError, Masks, RgbImage, Size};
 use mesa_masks::{viz, LoadOptions};
 use mesa_segment::{Segmenter, SegmenterConfig};
+use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
     Calibration, CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode,
     LearnedModel, LearnedSimilarity, ModelCard,
@@ -26,6 +27,15 @@ pub enum SimilarityKind {
     Coverage,
     /// Cosine of pooled area descriptors (DesSim ablation).
     Descriptor,
+}
+
+/// Feature modes of the similarity backends.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Features {
+    /// One backbone pass per whole image; area descriptors resampled from the map.
+    SharedMap,
+    /// One backbone pass per area image (crop resized to the card's area size).
+    PerArea,
 }
 
 /// Compute devices.
@@ -76,9 +86,11 @@ pub struct MatchOptions {
     /// Keep matches found in either direction (the reference's behaviour) instead of both.
     #[arg(long)]
     pub union: bool,
-    /// Per-area features from one backbone pass per image (fast) instead of one per area.
-    #[arg(long)]
-    pub shared_features: bool,
+    /// Where area descriptors come from: `shared-map` (one backbone pass per image, matches
+    /// between the whole maps; fast) or `per-area` (one pass per area image, the paper's way).
+    /// Default: the mode recorded as best in the model card.
+    #[arg(long, value_enum)]
+    pub features: Option<Features>,
     /// Compute device.
     #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceKind,
@@ -187,7 +199,7 @@ pub fn similarity_factory(
     model_dir: &Path,
     card: &ModelCard,
     dev: Device,
-    shared_features: bool,
+    mode: FeatureMode,
 ) -> anyhow::Result<SimilarityFactory> {
     // Every backend's calibration (raw score → [0, 1] with true ≈ 1, false ≈ 0) is fitted on
     // validation pairs and stored in the model card.
@@ -195,23 +207,18 @@ pub fn similarity_factory(
     let coverage = CoverageConfig {
         calibration: card
             .calibration
-            .get("coverage")
+            .get(&calibration_key("coverage", mode))
             .copied()
             .unwrap_or(Calibration::Identity),
         ..card.coverage
     };
     let descriptor_calibration = card
         .calibration
-        .get("descriptor")
+        .get(&calibration_key("descriptor", mode))
         .copied()
         .unwrap_or(Calibration::Identity);
     let weights = mesa_similarity::xfeat::default_weights();
     let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
-    let mode = if shared_features {
-        FeatureMode::SharedMap
-    } else {
-        FeatureMode::PerArea
-    };
     let backend = |e: mesa_similarity::SimilarityError| CoreError::Backend {
         backend: "similarity".into(),
         message: e.to_string(),
@@ -305,7 +312,12 @@ impl Pipeline {
             .similarity
             .unwrap_or_else(|| default_similarity(&card));
         let dev = device(options.device)?;
-        let factory = similarity_factory(kind, &model_dir, &card, dev, options.shared_features)?;
+        let mode = match options.features {
+            Some(Features::SharedMap) => FeatureMode::SharedMap,
+            Some(Features::PerArea) => FeatureMode::PerArea,
+            None => card.best_feature_mode,
+        };
+        let factory = similarity_factory(kind, &model_dir, &card, dev, mode)?;
         let matcher = AreaMatcher::new(config, factory)?;
         let points = if options.points {
             let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);

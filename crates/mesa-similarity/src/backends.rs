@@ -13,6 +13,7 @@ use crate::backbone::{normalise_last, patch_descriptors, DenseBackbone};
 use crate::calibration::Calibration;
 use crate::evidence::mnn_matched_flags;
 use crate::model::LearnedModel;
+use crate::patch_matches::{PatchGrid, PatchMatches};
 use crate::SimilarityError;
 
 /// Where per-area descriptors come from.
@@ -36,6 +37,7 @@ pub struct AreaFeatures<B: DenseBackbone> {
     chunk: usize,
     cache: HashMap<(ImageSide, usize), Tensor>,
     dense_maps: [Option<Tensor>; 2],
+    patch_matches: Option<(f64, PatchMatches)>,
     backbone_passes: usize,
 }
 
@@ -68,6 +70,7 @@ impl<B: DenseBackbone> AreaFeatures<B> {
             chunk: 16,
             cache: HashMap::new(),
             dense_maps: [None, None],
+            patch_matches: None,
             backbone_passes: 0,
         })
     }
@@ -138,22 +141,11 @@ impl<B: DenseBackbone> AreaFeatures<B> {
             FeatureMode::SharedMap => {
                 for r in &missing {
                     let b = self.crop_box(r)?;
-                    let idx = match r.side {
-                        ImageSide::First => 0,
-                        ImageSide::Second => 1,
-                    };
-                    if self.dense_maps[idx].is_none() {
-                        let img = &self.images[idx];
-                        let padded = pad_to_multiple(img, 32);
-                        let x = crate::backbone::gray_batch(&[&padded], self.backbone.device())?;
-                        self.dense_maps[idx] = Some(self.backbone.dense(&x)?);
-                        self.backbone_passes += 1;
-                    }
-                    let map = self.dense_maps[idx]
-                        .as_ref()
-                        .ok_or(SimilarityError::Backbone("dense map missing".into()))?;
+                    let idx = side_index(r.side);
                     let padded_size = padded_size(self.images[idx].size, 32);
-                    let d = resample_box(map, &b, padded_size, self.area.grid() as i64);
+                    let grid = self.area.grid() as i64;
+                    let map = self.dense_map(idx)?;
+                    let d = resample_box(map, &b, padded_size, grid);
                     self.cache.insert((r.side, r.node), d);
                 }
             }
@@ -161,11 +153,99 @@ impl<B: DenseBackbone> AreaFeatures<B> {
         Ok(())
     }
 
+    /// The whole-image `(1, C, H/8, W/8)` map of image `idx` (padded to a multiple of 32),
+    /// computed on first use.
+    fn dense_map(&mut self, idx: usize) -> Result<&Tensor, SimilarityError> {
+        if self.dense_maps[idx].is_none() {
+            let padded = pad_to_multiple(&self.images[idx], 32);
+            let x = crate::backbone::gray_batch(&[&padded], self.backbone.device())?;
+            self.dense_maps[idx] = Some(self.backbone.dense(&x)?);
+            self.backbone_passes += 1;
+        }
+        self.dense_maps[idx]
+            .as_ref()
+            .ok_or(SimilarityError::Backbone("dense map missing".into()))
+    }
+
+    /// Mutual-NN patch matches between the two whole images' maps (cosine ≥ `min_cosine`),
+    /// computed once per pair (shared-map mode; the maps are computed on first use).
+    pub fn patch_matches(&mut self, min_cosine: f64) -> Result<&PatchMatches, SimilarityError> {
+        let fresh = !matches!(&self.patch_matches, Some((c, _)) if *c == min_cosine);
+        if fresh {
+            let grid = |img: &GrayImage| {
+                let p = padded_size(img.size, 32);
+                PatchGrid {
+                    cols: p.width / 8,
+                    rows: p.height / 8,
+                    step: 8.0,
+                    image_size: img.size,
+                }
+            };
+            let (g0, g1) = (grid(&self.images[0]), grid(&self.images[1]));
+            let m0 = self.dense_map(0)?.shallow_clone();
+            let m1 = self.dense_map(1)?.shallow_clone();
+            let pm = PatchMatches::compute(&m0, g0, &m1, g1, min_cosine)?;
+            self.patch_matches = Some((min_cosine, pm));
+        }
+        self.patch_matches
+            .as_ref()
+            .map(|(_, pm)| pm)
+            .ok_or(SimilarityError::Backbone("patch matches missing".into()))
+    }
+
+    /// The crop boxes (graph frame) of an area pair, validated.
+    pub fn box_pair(
+        &self,
+        pair: &(AreaImageRef, AreaImageRef),
+    ) -> Result<(BoxF, BoxF), SimilarityError> {
+        Ok((self.crop_box(&pair.0)?, self.crop_box(&pair.1)?))
+    }
+
+    /// The feature mode.
+    pub fn mode(&self) -> FeatureMode {
+        self.mode
+    }
+
     /// The cached `(N, C)` descriptors of an area (after [`AreaFeatures::ensure`]).
     pub fn get(&self, r: &AreaImageRef) -> Result<&Tensor, SimilarityError> {
         self.cache.get(&(r.side, r.node)).ok_or_else(|| {
             SimilarityError::Backbone(format!("area {:?}/{} not cached", r.side, r.node))
         })
+    }
+}
+
+/// Shared-map descriptors of boxes of one image: one backbone pass over the whole image (padded
+/// to a multiple of 32), then each box's `grid × grid` descriptors bilinearly resampled from the
+/// 1/8 map, `(grid², C)` L2-normalised rows per box. This is exactly what [`AreaFeatures`] does in
+/// [`FeatureMode::SharedMap`]; the trainer uses it to train a head for that mode.
+pub fn shared_map_descriptors<B: DenseBackbone + ?Sized>(
+    backbone: &B,
+    image: &GrayImage,
+    boxes: &[BoxF],
+    grid: i64,
+) -> Result<Vec<Tensor>, SimilarityError> {
+    let padded = pad_to_multiple(image, 32);
+    let x = crate::backbone::gray_batch(&[&padded], backbone.device())?;
+    let map = backbone.dense(&x)?;
+    Ok(boxes
+        .iter()
+        .map(|b| resample_box(&map, b, padded.size, grid))
+        .collect())
+}
+
+/// Model-card calibration key of a backend in a feature mode: `coverage`,
+/// `coverage_shared_map`, …
+pub fn calibration_key(backend: &str, mode: FeatureMode) -> String {
+    match mode {
+        FeatureMode::PerArea => backend.to_string(),
+        FeatureMode::SharedMap => format!("{backend}_shared_map"),
+    }
+}
+
+fn side_index(side: ImageSide) -> usize {
+    match side {
+        ImageSide::First => 0,
+        ImageSide::Second => 1,
     }
 }
 
@@ -292,6 +372,10 @@ fn all_refs(pairs: &[(AreaImageRef, AreaImageRef)]) -> Vec<AreaImageRef> {
 }
 
 /// Training-free coverage similarity (the reference's "MESA-free", on XFeat patches).
+///
+/// Per-area mode: mutual-NN matches between the two area images' patches, σ = covered fraction.
+/// Shared-map mode: mutual-NN matches between the two whole images' 1/8 maps (computed once per
+/// pair); σ of a side = matches from one box into the other / patches of that side's box.
 pub struct CoverageSimilarity<B: DenseBackbone> {
     features: AreaFeatures<B>,
     config: CoverageConfig,
@@ -319,6 +403,14 @@ impl<B: DenseBackbone> CoverageSimilarity<B> {
         pairs: &[(AreaImageRef, AreaImageRef)],
     ) -> Result<Vec<f32>, SimilarityError> {
         check_pairs(pairs)?;
+        if self.features.mode() == FeatureMode::SharedMap {
+            let boxes: Vec<(BoxF, BoxF)> = pairs
+                .iter()
+                .map(|p| self.features.box_pair(p))
+                .collect::<Result<_, _>>()?;
+            let pm = self.features.patch_matches(self.config.min_cosine)?;
+            return Ok(boxes.iter().map(|(a, b)| pm.coverage(a, b).0).collect());
+        }
         self.features.ensure(&all_refs(pairs))?;
         let grid = self.features.area_config().grid() as i64;
         pairs
@@ -407,6 +499,11 @@ pub struct LearnedSimilarity<B: DenseBackbone> {
     calibration: Calibration,
     /// Pairs per head forward.
     pub batch: usize,
+    /// Shared-map mode only: pairs with fewer whole-image patch matches (cosine ≥
+    /// `gate_min_cosine`) between their boxes score 0 without a head forward (0 = no gate).
+    pub gate_min_matches: usize,
+    /// Cosine threshold of the gate's patch matches.
+    pub gate_min_cosine: f64,
 }
 
 impl<B: DenseBackbone> LearnedSimilarity<B> {
@@ -420,12 +517,14 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         mode: FeatureMode,
     ) -> Result<Self, SimilarityError> {
         let area = model.card.area;
-        let calibration = model.calibration_for("learned");
+        let calibration = model.calibration_for(&calibration_key("learned", mode));
         Ok(Self {
             features: AreaFeatures::new(backbone, image0, image1, area, mode)?,
             model,
             calibration,
             batch: 16,
+            gate_min_matches: 1,
+            gate_min_cosine: 0.8,
         })
     }
 
@@ -441,10 +540,25 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         pairs: &[(AreaImageRef, AreaImageRef)],
     ) -> Result<Vec<f32>, SimilarityError> {
         check_pairs(pairs)?;
-        self.features.ensure(&all_refs(pairs))?;
+        let mut out = vec![0f32; pairs.len()];
+        let kept: Vec<usize> =
+            if self.features.mode() == FeatureMode::SharedMap && self.gate_min_matches > 0 {
+                let boxes: Vec<(BoxF, BoxF)> = pairs
+                    .iter()
+                    .map(|p| self.features.box_pair(p))
+                    .collect::<Result<_, _>>()?;
+                let pm = self.features.patch_matches(self.gate_min_cosine)?;
+                (0..pairs.len())
+                    .filter(|&i| pm.count_between(&boxes[i].0, &boxes[i].1) >= self.gate_min_matches)
+                    .collect()
+            } else {
+                (0..pairs.len()).collect()
+            };
+        let pairs_kept: Vec<(AreaImageRef, AreaImageRef)> = kept.iter().map(|&i| pairs[i]).collect();
+        self.features.ensure(&all_refs(&pairs_kept))?;
         let g = self.features.area_config().grid() as i64;
-        let mut out = Vec::with_capacity(pairs.len());
-        for chunk in pairs.chunks(self.batch.max(1)) {
+        let mut scored = Vec::with_capacity(pairs_kept.len());
+        for chunk in pairs_kept.chunks(self.batch.max(1)) {
             let d0: Vec<&Tensor> = chunk
                 .iter()
                 .map(|(a, _)| self.features.get(a))
@@ -458,7 +572,10 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
                 &Tensor::stack(&d1, 0),
                 (g, g),
             )?;
-            out.extend(sim);
+            scored.extend(sim);
+        }
+        for (&i, s) in kept.iter().zip(scored) {
+            out[i] = s;
         }
         Ok(out)
     }

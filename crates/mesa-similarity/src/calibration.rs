@@ -21,6 +21,14 @@ pub enum Calibration {
         /// Offset.
         b: f32,
     },
+    /// `(σ(a·s + b) − σ(b)) / (1 − σ(b))`, clamped to [0, 1]: the logistic map shifted so that a
+    /// raw score of 0 (no evidence at all) maps to exactly 0, which lets ABN prune it (T_as).
+    AnchoredLogistic {
+        /// Slope.
+        a: f32,
+        /// Offset.
+        b: f32,
+    },
     /// The reference's `(s − min) / (max − min)` over the scores of one call (0 when constant).
     MinMax,
 }
@@ -31,6 +39,13 @@ impl Calibration {
         match *self {
             Calibration::Identity => raw.iter().map(|s| s.clamp(0.0, 1.0)).collect(),
             Calibration::Logistic { a, b } => raw.iter().map(|&s| sigmoid(a * s + b)).collect(),
+            Calibration::AnchoredLogistic { a, b } => {
+                let p0 = sigmoid(b);
+                let span = (1.0 - p0).max(f32::MIN_POSITIVE);
+                raw.iter()
+                    .map(|&s| ((sigmoid(a * s + b) - p0) / span).clamp(0.0, 1.0))
+                    .collect()
+            }
             Calibration::MinMax => {
                 let lo = raw.iter().copied().fold(f32::INFINITY, f32::min);
                 let hi = raw.iter().copied().fold(f32::NEG_INFINITY, f32::max);
@@ -46,6 +61,14 @@ impl Calibration {
 
 fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
+}
+
+/// [`fit_logistic`], returned as [`Calibration::AnchoredLogistic`] (raw 0 → 0).
+pub fn fit_anchored_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration> {
+    match fit_logistic(raw, labels)? {
+        Calibration::Logistic { a, b } => Some(Calibration::AnchoredLogistic { a, b }),
+        other => Some(other),
+    }
 }
 
 /// Fits `σ(a·s + b)` to binary labels by class-balanced, lightly ridge-regularised logistic
@@ -169,5 +192,20 @@ mod tests {
             "a {a} centre {centre}"
         );
         assert!(fit_logistic(&raw, &[true; 200]).is_none());
+    }
+
+    #[test]
+    fn anchored_logistic_maps_zero_to_zero_and_stays_monotone() {
+        let cal = Calibration::AnchoredLogistic { a: 50.0, b: -2.0 };
+        let out = cal.apply(&[0.0, 0.01, 0.05, 0.1, 0.5, 1.0]);
+        assert_eq!(out[0], 0.0);
+        assert!(out.windows(2).all(|w| w[0] <= w[1]), "{out:?}");
+        assert!(out[5] > 0.99 && out[5] <= 1.0);
+        // Equals the shifted and rescaled logistic.
+        let p = |s: f32| 1.0 / (1.0 + (-(50.0 * s - 2.0)).exp());
+        let want = (p(0.05) - p(0.0)) / (1.0 - p(0.0));
+        assert!((out[2] - want).abs() < 1e-6);
+        let fitted = fit_anchored_logistic(&[0.0, 0.01, 0.3, 0.4], &[false, false, true, true]);
+        assert!(matches!(fitted, Some(Calibration::AnchoredLogistic { .. })));
     }
 }

@@ -27,6 +27,7 @@ pub mod geometry;
 pub mod head;
 pub mod metrics;
 pub mod model;
+pub mod patch_matches;
 #[cfg(feature = "synth")]
 pub mod synthetic;
 pub mod xfeat;

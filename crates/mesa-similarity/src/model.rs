@@ -38,6 +38,13 @@ pub struct ModelCard {
     pub calibration: BTreeMap<String, Calibration>,
     /// Backend that scored best on the held-out evaluation (the `mesa match` default).
     pub best_backend: String,
+    /// Feature mode the head was trained for (its area descriptors come from per-area passes or
+    /// from the shared whole-image map).
+    #[serde(default)]
+    pub feature_mode: crate::backends::FeatureMode,
+    /// Feature mode of the best backend on the held-out evaluation (the `mesa match` default).
+    #[serde(default)]
+    pub best_feature_mode: crate::backends::FeatureMode,
     /// Training record: data, steps, loss, wall time, machine, exact command …
     pub training: serde_json::Value,
     /// Validation figures (patch ROC-AUC, pair ROC-AUC, ranking accuracy, calibrated means).
@@ -182,6 +189,8 @@ pub fn blank_card(backbone: &str, area: AreaImageConfig, head: HeadConfig) -> Mo
         coverage: CoverageConfig::default(),
         calibration: BTreeMap::new(),
         best_backend: "coverage".into(),
+        feature_mode: crate::backends::FeatureMode::PerArea,
+        best_feature_mode: crate::backends::FeatureMode::PerArea,
         training: serde_json::Value::Null,
         validation: serde_json::Value::Null,
         evaluation: serde_json::Value::Null,

@@ -15,10 +15,10 @@ use clap::Parser;
 use mesa_similarity::area::{AreaImageConfig, GrayImage};
 use mesa_similarity::backbone::{patch_descriptors, DenseBackbone, RandomProjectionBackbone};
 use mesa_similarity::backends::{
-    coverage_raw, descriptor_raw, CoverageConfig, CoverageSimilarity, DescriptorSimilarity,
-    FeatureMode, LearnedSimilarity,
+    calibration_key, coverage_raw, descriptor_raw, shared_map_descriptors, CoverageConfig,
+    CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedSimilarity,
 };
-use mesa_similarity::calibration::{fit_logistic, Calibration};
+use mesa_similarity::calibration::{fit_anchored_logistic, Calibration};
 use mesa_similarity::data::{
     homography_pair, list_photos, load_rgb, resize_rgb, sample_training_pair, AreaPairSample,
     GeometricPair,
@@ -69,9 +69,15 @@ struct Args {
     /// (self + cross) rounds.
     #[arg(long, default_value_t = 2)]
     layers: i64,
-    /// Area image side.
-    #[arg(long, default_value_t = 320)]
-    area_px: u32,
+    /// Area image side (default 320 for per-area features, 128 — a 16×16 patch grid — for
+    /// shared-map features).
+    #[arg(long)]
+    area_px: Option<u32>,
+    /// Where the head's area descriptors come from: `per-area` (one backbone pass per area
+    /// image, the paper's way) or `shared-map` (resampled from one whole-image pass, the fast
+    /// `mesa match` default).
+    #[arg(long, default_value = "shared-map")]
+    features: String,
     /// AdamW learning rate.
     #[arg(long, default_value_t = 1e-3)]
     lr: f64,
@@ -133,15 +139,40 @@ struct Batch {
     overlap: Vec<f32>,
 }
 
+/// Area-pair samples drawn on one geometric pair.
+struct Group {
+    pair: GeometricPair,
+    samples: Vec<AreaPairSample>,
+}
+
 fn describe(
     backbone: &dyn DenseBackbone,
-    samples: &[AreaPairSample],
+    groups: &[Group],
     n_patch: i64,
+    mode: FeatureMode,
 ) -> Result<Batch> {
-    let a0: Vec<&GrayImage> = samples.iter().map(|s| &s.area0).collect();
-    let a1: Vec<&GrayImage> = samples.iter().map(|s| &s.area1).collect();
-    let desc0 = patch_descriptors(backbone, &a0, 16)?;
-    let desc1 = patch_descriptors(backbone, &a1, 16)?;
+    let samples: Vec<&AreaPairSample> = groups.iter().flat_map(|g| &g.samples).collect();
+    let (desc0, desc1) = match mode {
+        FeatureMode::PerArea => {
+            let a0: Vec<&GrayImage> = samples.iter().map(|s| &s.area0).collect();
+            let a1: Vec<&GrayImage> = samples.iter().map(|s| &s.area1).collect();
+            (
+                patch_descriptors(backbone, &a0, 16)?,
+                patch_descriptors(backbone, &a1, 16)?,
+            )
+        }
+        FeatureMode::SharedMap => {
+            let grid = (n_patch as f64).sqrt().round() as i64;
+            let (mut d0, mut d1) = (Vec::new(), Vec::new());
+            for g in groups {
+                let b0: Vec<_> = g.samples.iter().map(|s| s.box0).collect();
+                let b1: Vec<_> = g.samples.iter().map(|s| s.box1).collect();
+                d0.extend(shared_map_descriptors(backbone, &g.pair.gray0, &b0, grid)?);
+                d1.extend(shared_map_descriptors(backbone, &g.pair.gray1, &b1, grid)?);
+            }
+            (Tensor::stack(&d0, 0), Tensor::stack(&d1, 0))
+        }
+    };
     let b = samples.len() as i64;
     let l0: Vec<f32> = samples
         .iter()
@@ -167,31 +198,35 @@ struct Source {
 }
 
 impl Source {
+    /// About `n` samples, two per geometric pair, grouped by pair.
     fn draw(
         &self,
         rng: &mut ChaCha8Rng,
         cfg: &AreaImageConfig,
         n: usize,
         synth_fraction: f64,
-    ) -> Vec<AreaPairSample> {
-        let mut out = Vec::with_capacity(n);
-        while out.len() < n {
+    ) -> Vec<Group> {
+        let mut out: Vec<Group> = Vec::new();
+        let mut count = 0;
+        while count < n {
             let use_synth = !self.synth.is_empty() && rng.random::<f64>() < synth_fraction;
-            let pair_owned;
             let pair = if use_synth {
-                &self.synth[rng.random_range(0..self.synth.len())]
+                self.synth[rng.random_range(0..self.synth.len())].clone()
             } else {
                 let k = rng.random_range(0..self.photos.len());
-                pair_owned = homography_pair(rng, &self.photos[k], &self.photo_names[k]);
-                &pair_owned
+                homography_pair(rng, &self.photos[k], &self.photo_names[k])
             };
-            // Two samples per geometric pair.
+            let mut samples = Vec::new();
             for _ in 0..2 {
-                if out.len() < n {
-                    if let Some(s) = sample_training_pair(rng, pair, cfg) {
-                        out.push(s);
+                if count + samples.len() < n {
+                    if let Some(s) = sample_training_pair(rng, &pair, cfg) {
+                        samples.push(s);
                     }
                 }
+            }
+            count += samples.len();
+            if !samples.is_empty() {
+                out.push(Group { pair, samples });
             }
         }
         out
@@ -248,6 +283,85 @@ fn pair_metrics(raw: &[f32], overlap: &[f32]) -> (Option<f64>, Option<f64>) {
 
 struct Validation {
     batches: Vec<Batch>,
+    groups: Vec<Group>,
+}
+
+fn gray_to_rgb(g: &GrayImage) -> Result<mesa_core::RgbImage> {
+    let data = g
+        .data
+        .iter()
+        .flat_map(|&v| {
+            let u = (v.clamp(0.0, 1.0) * 255.0).round() as u8;
+            [u, u, u]
+        })
+        .collect();
+    Ok(mesa_core::RgbImage::from_raw(
+        g.size.width,
+        g.size.height,
+        data,
+    )?)
+}
+
+/// Raw scores of a backend run through its real `AreaSimilarity` path (shared-map mode) on the
+/// validation groups, with the samples' GT overlaps.
+fn shared_map_raw(
+    groups: &[Group],
+    backbone: &dyn DenseBackbone,
+    model: &Arc<LearnedModel>,
+    backend: &str,
+) -> Result<(Vec<f32>, Vec<f32>)> {
+    let mut raw = Vec::new();
+    let mut overlap = Vec::new();
+    for g in groups {
+        let (rgb0, rgb1) = (gray_to_rgb(&g.pair.gray0)?, gray_to_rgb(&g.pair.gray1)?);
+        let refs: Vec<_> = g
+            .samples
+            .iter()
+            .enumerate()
+            .map(|(i, s)| {
+                (
+                    mesa_core::AreaImageRef {
+                        side: mesa_core::ImageSide::First,
+                        node: i,
+                        box_in_graph: s.box0,
+                    },
+                    mesa_core::AreaImageRef {
+                        side: mesa_core::ImageSide::Second,
+                        node: i,
+                        box_in_graph: s.box1,
+                    },
+                )
+            })
+            .collect();
+        let area = model.card.area;
+        let cov = model.card.coverage;
+        let r = match backend {
+            "learned" => LearnedSimilarity::new(
+                backbone,
+                model.clone(),
+                &rgb0,
+                &rgb1,
+                FeatureMode::SharedMap,
+            )?
+            .raw_scores(&refs)?,
+            "coverage" => {
+                CoverageSimilarity::new(backbone, &rgb0, &rgb1, area, FeatureMode::SharedMap, cov)?
+                    .raw_scores(&refs)?
+            }
+            _ => DescriptorSimilarity::new(
+                backbone,
+                &rgb0,
+                &rgb1,
+                area,
+                FeatureMode::SharedMap,
+                Calibration::Identity,
+            )?
+            .raw_scores(&refs)?,
+        };
+        raw.extend(r);
+        overlap.extend(g.samples.iter().map(|s| s.overlap));
+    }
+    Ok((raw, overlap))
 }
 
 impl Validation {
@@ -429,8 +543,8 @@ fn evaluate(
             model.calibration_for("learned"),
             model.calibration_for("coverage"),
             model.calibration_for("descriptor"),
-            model.calibration_for("learned"),
-            model.calibration_for("coverage"),
+            model.calibration_for(&calibration_key("learned", FeatureMode::SharedMap)),
+            model.calibration_for(&calibration_key("coverage", FeatureMode::SharedMap)),
         ];
         let mut set_out = serde_json::Map::new();
         println!(
@@ -520,8 +634,16 @@ fn main() -> Result<()> {
     tch::manual_seed(args.seed as i64);
     let started = Instant::now();
     let backbone = load_backbone(&args, device)?;
+    let mode = match args.features.as_str() {
+        "per-area" => FeatureMode::PerArea,
+        "shared-map" => FeatureMode::SharedMap,
+        f => bail!("--features {f}: expected per-area or shared-map"),
+    };
     let area = AreaImageConfig {
-        area_px: args.area_px,
+        area_px: args.area_px.unwrap_or(match mode {
+            FeatureMode::PerArea => 320,
+            FeatureMode::SharedMap => 128,
+        }),
         spread: 1.0,
     };
     let grid = area.grid() as i64;
@@ -599,12 +721,13 @@ fn main() -> Result<()> {
 
     // Fixed validation set, described once.
     let mut vrng = ChaCha8Rng::seed_from_u64(args.seed ^ 0xA11D);
-    let val_samples = val_src.draw(&mut vrng, &area, args.val_pairs, args.synth_fraction);
+    let val_groups = val_src.draw(&mut vrng, &area, args.val_pairs, args.synth_fraction);
     let val = Validation {
-        batches: val_samples
-            .chunks(args.batch.max(1))
-            .map(|c| describe(backbone.as_ref(), c, n_patch))
+        batches: val_groups
+            .chunks((args.batch / 2).max(1))
+            .map(|c| describe(backbone.as_ref(), c, n_patch, mode))
             .collect::<Result<_>>()?,
+        groups: val_groups,
     };
 
     let head_cfg = HeadConfig {
@@ -614,11 +737,14 @@ fn main() -> Result<()> {
         use_evidence: !args.no_evidence,
         ..HeadConfig::default()
     };
-    let mut model = if args.eval_only {
+    let model = if args.eval_only {
         LearnedModel::load(&args.out, device)?
     } else {
-        LearnedModel::new(blank_card(backbone.name(), area, head_cfg), device)
+        let mut card = blank_card(backbone.name(), area, head_cfg);
+        card.feature_mode = mode;
+        LearnedModel::new(card, device)
     };
+    let mode = model.card.feature_mode;
     let n_params: i64 = model
         .vs
         .trainable_variables()
@@ -652,8 +778,8 @@ fn main() -> Result<()> {
             }
             steps_run = step;
             let t = Instant::now();
-            let samples = train_src.draw(&mut rng, &area, args.batch, args.synth_fraction);
-            let b = describe(backbone.as_ref(), &samples, n_patch)?;
+            let groups = train_src.draw(&mut rng, &area, args.batch, args.synth_fraction);
+            let b = describe(backbone.as_ref(), &groups, n_patch, mode)?;
             let t_feat = t.elapsed().as_secs_f64();
             let dev = model.vs.device();
             let (l0, l1) = model.head.forward(
@@ -703,25 +829,42 @@ fn main() -> Result<()> {
     let (vl, vfig, learned_raw, overlap) = val.run(&model, grid);
     let (cov_raw, des_raw) = baseline_raw(&val.batches, grid, &model.card.coverage);
     let mut validation = json!({"learned": vfig});
-    for (name, raw) in [
-        ("learned", &learned_raw),
-        ("coverage", &cov_raw),
-        ("descriptor", &des_raw),
-    ] {
-        let (s, l) = calibration_set(raw, &overlap);
-        let cal = fit_logistic(&s, &l).unwrap_or(Calibration::Identity);
-        model.card.calibration.insert(name.into(), cal);
+    // Every backend × feature mode is calibrated on the validation pairs through the path it
+    // runs at inference: per-area scores on the area images of the validation batches (valid for
+    // coverage and descriptor always, for the head when it was trained per area); shared-map
+    // scores through the real `AreaSimilarity` backends on the validation images.
+    let model = Arc::new(model);
+    let mut fits: Vec<(String, Vec<f32>, Vec<f32>)> = vec![
+        ("coverage".into(), cov_raw, overlap.clone()),
+        ("descriptor".into(), des_raw, overlap.clone()),
+    ];
+    match mode {
+        FeatureMode::PerArea => fits.insert(0, ("learned".into(), learned_raw, overlap.clone())),
+        FeatureMode::SharedMap => {
+            let (r, o) = shared_map_raw(&val.groups, backbone.as_ref(), &model, "learned")?;
+            fits.insert(0, (calibration_key("learned", FeatureMode::SharedMap), r, o));
+        }
+    }
+    for b in ["coverage", "descriptor"] {
+        let (r, o) = shared_map_raw(&val.groups, backbone.as_ref(), &model, b)?;
+        fits.push((calibration_key(b, FeatureMode::SharedMap), r, o));
+    }
+    let mut model = Arc::try_unwrap(model).map_err(|_| anyhow::anyhow!("model still shared"))?;
+    for (name, raw, overlap) in &fits {
+        let (s, l) = calibration_set(raw, overlap);
+        let cal = fit_anchored_logistic(&s, &l).unwrap_or(Calibration::Identity);
+        model.card.calibration.insert(name.clone(), cal);
         let c = cal.apply(raw);
-        let (auc, rank) = pair_metrics(raw, &overlap);
+        let (auc, rank) = pair_metrics(raw, overlap);
         let mt = c
             .iter()
-            .zip(&overlap)
+            .zip(overlap)
             .filter(|(_, &o)| o > 0.3)
             .map(|(s, _)| *s as f64)
             .collect::<Vec<_>>();
         let md = c
             .iter()
-            .zip(&overlap)
+            .zip(overlap)
             .filter(|(_, &o)| o < 0.05)
             .map(|(s, _)| *s as f64)
             .collect::<Vec<_>>();
@@ -761,20 +904,25 @@ fn main() -> Result<()> {
             .unwrap_or_default();
         v.iter().sum::<f64>() / v.len().max(1) as f64
     };
-    let (la, ca, da) = (
-        mean_auc("learned"),
-        mean_auc("coverage"),
-        mean_auc("descriptor"),
-    );
-    let best = if la > ca && la > da {
-        "learned"
-    } else if ca >= da {
-        "coverage"
-    } else {
-        "descriptor"
-    };
+    // `mesa match` runs in shared-map mode by default (the ≤ 300 ms budget), so the default
+    // backend is the better of the two shared-map columns; every column is printed and carded.
+    let names = [
+        "learned",
+        "coverage",
+        "descriptor",
+        "learned_shared_map",
+        "coverage_shared_map",
+    ];
+    let aucs: Vec<f64> = names.iter().map(|n| mean_auc(n)).collect();
+    let best = if aucs[3] > aucs[4] { "learned" } else { "coverage" };
     println!(
-        "mean held-out ROC-AUC: learned {la:.4} coverage {ca:.4} descriptor {da:.4} → best {best}"
+        "mean held-out ROC-AUC: {} → default backend {best} (shared map)",
+        names
+            .iter()
+            .zip(&aucs)
+            .map(|(n, a)| format!("{n} {a:.4}"))
+            .collect::<Vec<_>>()
+            .join(", ")
     );
 
     let mut model = Arc::try_unwrap(model).map_err(|_| anyhow::anyhow!("model still shared"))?;
@@ -812,6 +960,7 @@ fn main() -> Result<()> {
     model.card.validation = validation;
     model.card.evaluation = evaluation;
     model.card.best_backend = best.into();
+    model.card.best_feature_mode = FeatureMode::SharedMap;
     model.save(&args.out)?;
     println!(
         "wrote {} ({:.0} s)",

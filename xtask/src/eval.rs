@@ -1,0 +1,461 @@
+//! `cargo xtask eval <set>`: area-matching evaluation (design §10) of `mesa batch` on sets with
+//! ground truth: `oxford-boat`, `oxford-graf`, `rgbd-kinect` (under `--root`, default
+//! `$MESA_DATA_DIR`), `synthetic` (rendered here with instance masks and exact depth + pose),
+//! or `all`.
+//!
+//! For every similarity backend asked for, it runs `mesa batch` once over the set (one process,
+//! the model loaded once), reads each pair's JSON and scores the matches against the GT: AOR per
+//! match and per pair, AMP@0.6/0.7/0.8 (per match and per pair), AreaNum, similarity calls, ABN
+//! pruning share and median stage times. It prints one table and writes `summary.json` and per-
+//! pair `pairs.csv` under `--out`. xtask never links libtorch: the matching runs in the `mesa`
+//! binary.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use anyhow::{bail, Context, Result};
+use mesa_core::{BoxF, Size};
+use mesa_eval::area::{evaluate_area_pair, summarise_areas, AreaPairMetrics, AMP_THRESHOLDS};
+use mesa_eval::datasets::{load_oxford, RgbdSequence};
+use mesa_eval::geometry::Intrinsics;
+use mesa_eval::gt::GtGeometry;
+use serde_json::{json, Value};
+
+use crate::{paths, setup};
+
+/// Arguments of `cargo xtask eval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// Set: oxford-boat, oxford-graf, rgbd-kinect, synthetic, or all.
+    pub set: String,
+    /// Folder holding the real sets (default: $MESA_DATA_DIR).
+    #[arg(long)]
+    pub root: Option<PathBuf>,
+    /// Synthetic pairs to render.
+    #[arg(long, default_value_t = 50)]
+    pub synthetic_pairs: usize,
+    /// Seed of the first synthetic pair.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Similarity backends to evaluate (each one `mesa batch` run).
+    #[arg(long, num_args = 1.., default_values_t = ["coverage".to_string(), "learned".to_string()])]
+    pub similarity: Vec<String>,
+    /// Feature mode passed to `mesa` (shared-map or per-area).
+    #[arg(long, default_value = "shared-map")]
+    pub features: String,
+    /// Worker threads of `mesa batch`.
+    #[arg(long, default_value_t = 1)]
+    pub jobs: usize,
+    /// Output folder.
+    #[arg(long, default_value = "out/eval")]
+    pub out: PathBuf,
+    /// Extra arguments for `mesa batch` (after `--`).
+    #[arg(last = true)]
+    pub mesa_args: Vec<String>,
+}
+
+/// One pair to evaluate: images, optional masks, GT.
+struct EvalItem {
+    name: String,
+    image0: PathBuf,
+    image1: PathBuf,
+    masks: Option<(PathBuf, PathBuf)>,
+    gt: Box<dyn GtGeometry>,
+}
+
+/// Depth + pose GT of a rendered synthetic pair (mesa-synth's own warp, depth-consistent).
+struct SynthGt {
+    intrinsics: [mesa_synth::math::Intrinsics; 2],
+    depth: [mesa_synth::DepthMap; 2],
+    dst_from_src: [mesa_synth::math::RigidTransform; 2],
+    size: Size,
+}
+
+impl SynthGt {
+    fn warp(&self, src: usize, x: f64, y: f64) -> Option<(f64, f64)> {
+        let dst = 1 - src;
+        let (w, h) = (self.size.width as f64, self.size.height as f64);
+        if !(x >= 0.0 && y >= 0.0 && x < w && y < h) {
+            return None;
+        }
+        let d = self.depth[src].get(x as u32, y as u32) as f64;
+        let p = mesa_synth::gt::warp_point(
+            x,
+            y,
+            d,
+            &self.intrinsics[src],
+            &self.intrinsics[dst],
+            &self.dst_from_src[src],
+        )?;
+        if !(p.x >= 0.0 && p.y >= 0.0 && p.x < w && p.y < h) {
+            return None;
+        }
+        let dd = self.depth[dst].get(p.x as u32, p.y as u32) as f64;
+        (dd > 0.0 && (dd - p.z).abs() / p.z < 0.2).then_some((p.x, p.y))
+    }
+}
+
+impl GtGeometry for SynthGt {
+    fn size0(&self) -> Size {
+        self.size
+    }
+    fn size1(&self) -> Size {
+        self.size
+    }
+    fn warp_0to1(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        self.warp(0, x, y)
+    }
+    fn warp_1to0(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+        self.warp(1, x, y)
+    }
+}
+
+fn data_root(args: &Args) -> Result<PathBuf> {
+    args.root
+        .clone()
+        .or_else(|| std::env::var_os("MESA_DATA_DIR").map(PathBuf::from))
+        .context("no --root and MESA_DATA_DIR is unset: the real sets cannot be found")
+}
+
+fn real_items(set: &str, root: &Path) -> Result<Vec<EvalItem>> {
+    let dir = root.join(set);
+    let pairs = match set {
+        "oxford-boat" | "oxford-graf" => load_oxford(&dir)?,
+        "rgbd-kinect" => {
+            let k = Intrinsics::new(518.0, 519.0, 325.5, 253.5);
+            let seq = RgbdSequence::open(&dir, Some(k), 0.001)?;
+            let mut v = seq.pairs_with_step(1)?;
+            v.extend(seq.pairs_with_step(2)?);
+            v
+        }
+        other => bail!("unknown set {other:?}"),
+    };
+    pairs
+        .into_iter()
+        .map(|p| {
+            let gt = p
+                .load_gt()?
+                .with_context(|| format!("pair {} has no dense GT", p.name))?;
+            Ok(EvalItem {
+                name: p.name,
+                image0: p.image0,
+                image1: p.image1,
+                masks: None,
+                gt,
+            })
+        })
+        .collect()
+}
+
+fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
+    let photos = mesa_synth::PhotoSet::default();
+    let levels = [
+        mesa_synth::Viewpoint::Small,
+        mesa_synth::Viewpoint::Medium,
+        mesa_synth::Viewpoint::Large,
+    ];
+    let mut items = Vec::new();
+    for i in 0..args.synthetic_pairs {
+        let seed = args.seed + i as u64;
+        let params = mesa_synth::PairParams::new(levels[i % 3]);
+        let pair = match mesa_synth::generate_pair(seed, &params) {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("synthetic seed {seed} skipped: {e}");
+                continue;
+            }
+        };
+        let views = pair.render(&photos);
+        let pdir = dir.join(format!("pair_{seed:04}"));
+        std::fs::create_dir_all(&pdir)?;
+        let mut imgs = Vec::new();
+        let mut masks = Vec::new();
+        for (v, view) in views.iter().enumerate() {
+            let img = pdir.join(format!("view{v}.png"));
+            mesa_synth::io::write_rgb_png(&img, &view.colour)?;
+            let (mut m, surfaces) = mesa_synth::io::view_masks(&pair.scene, view);
+            m.entries.extend(surfaces.entries);
+            let mp = pdir.join(format!("masks{v}.json"));
+            mesa_masks::write_coco_rle_json(&mp, &m)?;
+            imgs.push(img);
+            masks.push(mp);
+        }
+        let cams = &pair.cameras;
+        let rel = |s: usize, d: usize| {
+            mesa_synth::gt::relative_pose(&cams[s].world_from_camera, &cams[d].world_from_camera)
+        };
+        let gt = SynthGt {
+            intrinsics: [cams[0].intrinsics, cams[1].intrinsics],
+            depth: [views[0].depth.clone(), views[1].depth.clone()],
+            dst_from_src: [rel(0, 1), rel(1, 0)],
+            size: Size::new(views[0].depth.size().width, views[0].depth.size().height),
+        };
+        items.push(EvalItem {
+            name: format!("synthetic_{seed:04}"),
+            image0: imgs[0].clone(),
+            image1: imgs[1].clone(),
+            masks: Some((masks[0].clone(), masks[1].clone())),
+            gt: Box::new(gt),
+        });
+    }
+    Ok(items)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        (v[n / 2 - 1] + v[n / 2]) / 2.0
+    }
+}
+
+fn parse_box(v: &Value) -> Option<BoxF> {
+    let a = v.as_array()?;
+    let f = |i: usize| a.get(i).and_then(Value::as_f64).map(|x| x as f32);
+    Some(BoxF::new(f(0)?, f(1)?, f(2)?, f(3)?))
+}
+
+/// Results of one backend on one set.
+struct Run {
+    similarity: String,
+    metrics: Vec<(String, AreaPairMetrics)>,
+    failed: usize,
+    calls: Vec<f64>,
+    pruned_share: Vec<f64>,
+    timings: std::collections::BTreeMap<String, Vec<f64>>,
+}
+
+fn run_backend(
+    args: &Args,
+    mesa: &Path,
+    items: &[EvalItem],
+    pairs_file: &Path,
+    out: &Path,
+    similarity: &str,
+) -> Result<Run> {
+    let out_dir = out.join(similarity);
+    if out_dir.exists() {
+        std::fs::remove_dir_all(&out_dir)?;
+    }
+    let status = Command::new(mesa)
+        .arg("batch")
+        .arg("--pairs")
+        .arg(pairs_file)
+        .arg("--out-dir")
+        .arg(&out_dir)
+        .args(["--similarity", similarity, "--features", &args.features])
+        .args(["--jobs", &args.jobs.to_string()])
+        .args(&args.mesa_args)
+        .status()
+        .with_context(|| format!("starting {}", mesa.display()))?;
+    if !status.success() {
+        eprintln!("mesa batch ({similarity}) exited with {status}; scoring the pairs it finished");
+    }
+    let mut run = Run {
+        similarity: similarity.to_string(),
+        metrics: Vec::new(),
+        failed: 0,
+        calls: Vec::new(),
+        pruned_share: Vec::new(),
+        timings: Default::default(),
+    };
+    for (i, item) in items.iter().enumerate() {
+        let path = out_dir.join(format!("pair_{}.json", i + 1));
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            run.failed += 1;
+            continue;
+        };
+        let v: Value =
+            serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        let matches: Vec<(BoxF, BoxF)> = v["matches"]
+            .as_array()
+            .map(|a| {
+                a.iter()
+                    .filter_map(|m| Some((parse_box(&m["box0"])?, parse_box(&m["box1"])?)))
+                    .collect()
+            })
+            .unwrap_or_default();
+        run.metrics.push((
+            item.name.clone(),
+            evaluate_area_pair(item.gt.as_ref(), &matches),
+        ));
+        let stats = &v["stats"];
+        let calls = stats["similarity_calls"].as_f64().unwrap_or(0.0);
+        let pruned = stats["pruned"].as_f64().unwrap_or(0.0);
+        run.calls.push(calls);
+        if calls + pruned > 0.0 {
+            run.pruned_share.push(pruned / (calls + pruned));
+        }
+        if let Some(t) = stats["timings_ms"].as_object() {
+            for (k, ms) in t {
+                if let Some(ms) = ms.as_f64() {
+                    run.timings.entry(k.clone()).or_default().push(ms);
+                }
+            }
+        }
+    }
+    Ok(run)
+}
+
+fn table(set: &str, runs: &[Run]) -> (String, Value) {
+    let mut s = String::new();
+    let _ = writeln!(s, "\n{set}");
+    let _ = writeln!(
+        s,
+        "  {:<11} {:>5} {:>7} {:>8} {:>8} {:>7} {:>7} {:>7} {:>7} {:>7} {:>7} {:>8} {:>8} {:>8}",
+        "similarity",
+        "pairs",
+        "matches",
+        "AOR/m",
+        "AOR/pair",
+        "AMP.6",
+        "AMP.7",
+        "AMP.8",
+        "AreaNum",
+        "calls",
+        "pruned",
+        "sim ms",
+        "graph ms",
+        "total ms"
+    );
+    let mut out = serde_json::Map::new();
+    for r in runs {
+        let m: Vec<AreaPairMetrics> = r.metrics.iter().map(|(_, m)| m.clone()).collect();
+        let sum = summarise_areas(&m, &AMP_THRESHOLDS);
+        let t = |k: &str| median(r.timings.get(k).cloned().unwrap_or_default());
+        let graph_ms = t("graphs") + t("cuts") + t("refinement");
+        let _ = writeln!(
+            s,
+            "  {:<11} {:>5} {:>7.1} {:>8.3} {:>8.3} {:>7.3} {:>7.3} {:>7.3} {:>7.1} {:>7.0} {:>6.1}% {:>8.1} {:>8.1} {:>8.1}",
+            r.similarity,
+            sum.pairs,
+            sum.matches_per_pair,
+            sum.mean_aor_per_match,
+            sum.mean_aor_per_pair,
+            sum.amp_per_match.first().copied().unwrap_or(f64::NAN),
+            sum.amp_per_match.get(1).copied().unwrap_or(f64::NAN),
+            sum.amp_per_match.get(2).copied().unwrap_or(f64::NAN),
+            sum.area_num,
+            median(r.calls.clone()),
+            100.0 * median(r.pruned_share.clone()),
+            t("similarity") + t("similarity_prepare"),
+            graph_ms,
+            t("total"),
+        );
+        if r.failed > 0 {
+            let _ = writeln!(s, "    ({} pairs failed or unfinished)", r.failed);
+        }
+        let timings: serde_json::Map<String, Value> = r
+            .timings
+            .iter()
+            .map(|(k, v)| (k.clone(), json!(median(v.clone()))))
+            .collect();
+        out.insert(
+            r.similarity.clone(),
+            json!({
+                "summary": sum,
+                "failed_pairs": r.failed,
+                "median_similarity_calls": median(r.calls.clone()),
+                "median_pruned_share": median(r.pruned_share.clone()),
+                "median_timings_ms": timings,
+                "pairs": r.metrics.iter().map(|(n, m)| json!({"name": n, "matches": m.num_matches, "mean_aor": m.mean_aor, "mean_aor_ref": m.mean_aor_ref, "acr": m.acr})).collect::<Vec<_>>(),
+            }),
+        );
+    }
+    (s, Value::Object(out))
+}
+
+fn csv(runs: &[Run]) -> String {
+    let mut s = String::from("similarity,pair,matches,mean_aor,mean_aor_ref,acr\n");
+    for r in runs {
+        for (n, m) in &r.metrics {
+            let _ = writeln!(
+                s,
+                "{},{},{},{:.4},{:.4},{:.4}",
+                r.similarity, n, m.num_matches, m.mean_aor, m.mean_aor_ref, m.acr
+            );
+        }
+    }
+    s
+}
+
+/// Runs `cargo xtask eval`; returns the exit code.
+pub fn run(args: Args) -> Result<u8> {
+    if !setup::is_complete() {
+        println!("eval: running setup first");
+        setup::ensure(&setup::Args::default())?;
+    }
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    let status = Command::new(cargo)
+        .args(["build", "--release", "-p", "mesa-cli"])
+        .current_dir(paths::root())
+        .status()
+        .context("cannot start cargo build")?;
+    if !status.success() {
+        bail!("building mesa failed");
+    }
+    let mesa = paths::root().join("target").join("release").join("mesa");
+    let sets: Vec<&str> = match args.set.as_str() {
+        "all" => vec!["oxford-boat", "oxford-graf", "rgbd-kinect", "synthetic"],
+        s => vec![s],
+    };
+    let mut report = String::new();
+    let mut summary = serde_json::Map::new();
+    for set in sets {
+        let out = args.out.join(set);
+        std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        let items = if set == "synthetic" {
+            synthetic_items(&args, &out.join("scenes"))?
+        } else {
+            match data_root(&args).and_then(|root| real_items(set, &root)) {
+                Ok(v) => v,
+                Err(e) => {
+                    eprintln!("SKIPPED {set}: {e:#}");
+                    continue;
+                }
+            }
+        };
+        if items.is_empty() {
+            eprintln!("SKIPPED {set}: no pairs");
+            continue;
+        }
+        let mut pairs = String::new();
+        for it in &items {
+            let _ = write!(pairs, "{} {}", it.image0.display(), it.image1.display());
+            if let Some((m0, m1)) = &it.masks {
+                let _ = write!(pairs, " {} {}", m0.display(), m1.display());
+            }
+            pairs.push('\n');
+        }
+        let pairs_file = out.join("pairs.txt");
+        std::fs::write(&pairs_file, pairs)?;
+        println!("eval {set}: {} pairs", items.len());
+        let mut runs = Vec::new();
+        for sim in &args.similarity {
+            runs.push(run_backend(&args, &mesa, &items, &pairs_file, &out, sim)?);
+        }
+        let (text, v) = table(set, &runs);
+        print!("{text}");
+        report.push_str(&text);
+        std::fs::write(out.join("pairs.csv"), csv(&runs))?;
+        summary.insert(set.to_string(), v);
+    }
+    std::fs::create_dir_all(&args.out)?;
+    std::fs::write(
+        args.out.join("summary.json"),
+        serde_json::to_string_pretty(&Value::Object(summary))? + "\n",
+    )?;
+    std::fs::write(args.out.join("summary.txt"), &report)?;
+    println!(
+        "\nwrote {}/summary.json and summary.txt (features: {})",
+        args.out.display(),
+        args.features
+    );
+    Ok(0)
+}
