@@ -266,7 +266,7 @@ fn run_backend(
         timings: Default::default(),
     };
     for (i, item) in items.iter().enumerate() {
-        let path = out_dir.join(format!("pair_{}.json", i + 1));
+        let path = out_dir.join(format!("pair_{:05}.json", i + 1));
         let Ok(text) = std::fs::read_to_string(&path) else {
             run.failed += 1;
             continue;

@@ -193,3 +193,102 @@ fn batch_reports_bad_pair_keeps_good_ones_and_resumes() {
             .unwrap();
     assert_eq!(summary["skipped"], serde_json::json!([2, 4]));
 }
+
+/// Runs `mesa match` on `(a, b)` with masks `(ma, mb)` and extra arguments; returns the JSON.
+fn match_json(
+    d: &Path,
+    name: &str,
+    images: (&Path, &Path),
+    masks: (&Path, &Path),
+    extra: &[&str],
+) -> serde_json::Value {
+    let out = d.join(format!("{name}.json"));
+    let o = mesa()
+        .arg("match")
+        .args([images.0, images.1])
+        .arg("--masks0")
+        .arg(masks.0)
+        .arg("--masks1")
+        .arg(masks.1)
+        .args(extra)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap()
+}
+
+fn boxes(v: &serde_json::Value, swap: bool) -> Vec<[f64; 8]> {
+    let mut out: Vec<[f64; 8]> = v["matches"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| {
+            let b = |k: &str| -> Vec<f64> {
+                m[k].as_array()
+                    .unwrap()
+                    .iter()
+                    .map(|x| x.as_f64().unwrap())
+                    .collect()
+            };
+            let (p, q) = if swap {
+                (b("box1"), b("box0"))
+            } else {
+                (b("box0"), b("box1"))
+            };
+            [p[0], p[1], p[2], p[3], q[0], q[1], q[2], q[3]]
+        })
+        .collect();
+    out.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    out
+}
+
+#[test]
+fn reversed_pair_gives_mirrored_matches() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("mirror");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    let args = ["--similarity", "coverage", "--features", "shared-map"];
+    let ab = match_json(&d, "ab", (&v0, &v1), (&m0, &m1), &args);
+    let ba = match_json(&d, "ba", (&v1, &v0), (&m1, &m0), &args);
+    let (x, y) = (boxes(&ab, false), boxes(&ba, true));
+    assert!(!x.is_empty());
+    assert_eq!(x.len(), y.len(), "{x:?}\n{y:?}");
+    for (p, q) in x.iter().zip(&y) {
+        for k in 0..8 {
+            assert!((p[k] - q[k]).abs() < 0.5, "{p:?} vs {q:?}");
+        }
+    }
+}
+
+#[test]
+fn ablation_switches_change_behaviour_in_the_expected_direction() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("ablation");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    let base = ["--similarity", "coverage", "--features", "shared-map"];
+    let with = |name: &str, extra: &[&str]| {
+        let mut a: Vec<&str> = base.to_vec();
+        a.extend_from_slice(extra);
+        match_json(&d, name, (&v0, &v1), (&m0, &m1), &a)
+    };
+    let paper = with("paper", &[]);
+    let n = |v: &serde_json::Value| v["matches"].as_array().unwrap().len();
+    let stat = |v: &serde_json::Value, k: &str| v["stats"][k].as_u64().unwrap();
+    // ABN prunes some entries; without it nothing is pruned and at least as many are scored.
+    let dense = with("no_abn", &["--no-abn"]);
+    assert!(stat(&paper, "pruned") > 0, "ABN pruned nothing");
+    assert_eq!(stat(&dense, "pruned"), 0);
+    assert!(stat(&dense, "similarity_calls") > stat(&paper, "similarity_calls"));
+    // The union of both directions keeps at least the intersection's matches.
+    let union = with("union", &["--union"]);
+    assert!(n(&union) >= n(&paper), "union {} < both {}", n(&union), n(&paper));
+    // E_self alone and the graph-free dense CSD still run and produce matches.
+    assert!(n(&with("self", &["--refine", "self"])) > 0);
+    assert!(n(&with("csd", &["--dense-csd"])) > 0);
+}

@@ -55,16 +55,15 @@ impl DenseBackbone for XFeatBackbone {
         self.xfeat.device()
     }
     fn dense(&self, gray: &Tensor) -> Result<Tensor, SimilarityError> {
-        let out = self
+        let feats = self
             .xfeat
-            .forward(gray)
+            .forward_features(gray)
             .map_err(|e| SimilarityError::Backbone(e.to_string()))?;
         Ok(tch::no_grad(|| {
-            let n = out
-                .feats
+            let n = feats
                 .norm_scalaropt_dim(2, [1i64].as_slice(), true)
                 .clamp_min(1e-12);
-            &out.feats / n
+            &feats / n
         }))
     }
 }

@@ -362,7 +362,7 @@ fn repo_root() -> PathBuf {
 /// non-overlapping area, with calibrated scores in [0, 1].
 #[test]
 fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
-    let model_dir = repo_root().join("models/similarity-v1");
+    let model_dir = repo_root().join("models/similarity-v3");
     let weights = repo_root().join("weights/xfeat.safetensors");
     if !weights.exists() || !model_dir.join("head.safetensors").exists() {
         eprintln!(
@@ -399,12 +399,32 @@ fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
         &AreaImageConfig::default(),
     );
     assert!(ov < 0.01);
-    let mut sim =
-        LearnedSimilarity::new(&xfeat, model, &pair.rgb0, &pair.rgb1, FeatureMode::PerArea)
-            .unwrap();
-    let s = sim
-        .score(&[pair_refs(box0, box1, 0), pair_refs(box0, far, 1)])
-        .unwrap();
+    let refs = [pair_refs(box0, box1, 0), pair_refs(box0, far, 1)];
+    // The head in the feature mode it was trained for.
+    let mode = model.card.feature_mode;
+    let coverage_cfg = mesa_similarity::CoverageConfig {
+        calibration: model.calibration_for(&mesa_similarity::backends::calibration_key(
+            "coverage",
+            FeatureMode::SharedMap,
+        )),
+        ..model.card.coverage
+    };
+    let area = model.card.area;
+    let mut sim = LearnedSimilarity::new(&xfeat, model, &pair.rgb0, &pair.rgb1, mode).unwrap();
+    let s = sim.score(&refs).unwrap();
     assert!(s.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(s[0] > s[1] + 0.3, "true {} vs disjoint {}", s[0], s[1]);
+    assert!(s[0] > s[1] + 0.3, "learned: true {} vs disjoint {}", s[0], s[1]);
+    // Shared-map coverage (whole-image patch matches) with the card's calibration.
+    let mut cov = mesa_similarity::CoverageSimilarity::new(
+        &xfeat,
+        &pair.rgb0,
+        &pair.rgb1,
+        area,
+        FeatureMode::SharedMap,
+        coverage_cfg,
+    )
+    .unwrap();
+    let c = cov.score(&refs).unwrap();
+    assert!(c.iter().all(|x| (0.0..=1.0).contains(x)));
+    assert!(c[0] > 0.5 && c[1] < 0.1, "coverage: true {} vs disjoint {}", c[0], c[1]);
 }

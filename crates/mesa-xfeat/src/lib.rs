@@ -154,6 +154,11 @@ impl XFeat {
         self.model.forward(x)
     }
 
+    /// Only the dense features of a pass (see [`XFeatModel::forward_features`]).
+    pub fn forward_features(&self, x: &Tensor) -> Result<Tensor, XFeatError> {
+        self.model.forward_features(x)
+    }
+
     /// A batch `(B, 3, H, W)` of f32 pixels in [0, 1] from RGB images of one size, as the
     /// package's `parse_input` makes it (`uint8 / 255`), on the model's device.
     pub fn images_tensor(&self, images: &[&RgbImage]) -> Result<Tensor, XFeatError> {
@@ -173,8 +178,8 @@ impl XFeat {
         let _guard = tch::no_grad_guard();
         let x = self.images_tensor(images)?;
         let pre = preprocess(&x)?;
-        let out = self.model.forward(&pre.tensor)?;
-        normalize(&out.feats, 1)
+        let feats = self.model.forward_features(&pre.tensor)?;
+        normalize(&feats, 1)
     }
 
     /// Sparse keypoints and descriptors of one RGB image (the package's `detectAndCompute`).
@@ -214,7 +219,7 @@ impl XFeat {
 
         // NMS: local maxima of the 5×5 window above the threshold, in row-major order.
         let _nms = tracing::debug_span!("xfeat.nms").entered();
-        let heat = &out.heatmap;
+        let heat = &out.heatmap()?;
         let pad = NMS_KERNEL / 2;
         let local_max =
             heat.f_max_pool2d([NMS_KERNEL, NMS_KERNEL], [1, 1], [pad, pad], [1, 1], false)?;

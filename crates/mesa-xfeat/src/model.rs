@@ -132,11 +132,18 @@ pub struct XFeatOutput {
     pub feats: Tensor,
     /// Keypoint logits `(B, 65, H/8, W/8)` (64 cell positions + a "no keypoint" bin).
     pub keypoint_logits: Tensor,
-    /// Keypoint heatmap `(B, 1, H, W)`: softmax over the 65 logits, first 64 pixel-shuffled
-    /// back to full resolution (the package's `get_kpts_heatmap`).
-    pub heatmap: Tensor,
     /// Reliability map `(B, 1, H/8, W/8)` in (0, 1) (the package's `heatmap` head).
     pub reliability: Tensor,
+}
+
+impl XFeatOutput {
+    /// Keypoint heatmap `(B, 1, H, W)`: softmax over the 65 logits, first 64 pixel-shuffled
+    /// back to full resolution (the package's `get_kpts_heatmap`; computed on demand, as the
+    /// package's network pass does not compute it either).
+    pub fn heatmap(&self) -> Result<Tensor, XFeatError> {
+        let _guard = tch::no_grad_guard();
+        keypoint_heatmap(&self.keypoint_logits)
+    }
 }
 
 /// The XFeat backbone and heads, weights by their PyTorch state-dict names
@@ -264,7 +271,36 @@ impl XFeatModel {
         let x = x.f_to_device(self.device)?;
         let x = x.f_mean_dim([1i64].as_slice(), true, None::<Kind>)?;
         let x = x.f_instance_norm(None::<&Tensor>, None, None, None, true, 0.1, IN_EPS, true)?;
-        let x1 = sequence(&self.block1, &x)?;
+        let feats = self.trunk(&x)?;
+        let mut reliability = self
+            .heatmap_out
+            .forward(&sequence(&self.heatmap_head, &feats)?)?;
+        let reliability = reliability.f_sigmoid_()?;
+        let keypoint_logits = self
+            .keypoint_out
+            .forward(&sequence(&self.keypoint_head, &x.f_pixel_unshuffle(8)?)?)?;
+        Ok(XFeatOutput {
+            feats,
+            keypoint_logits,
+            reliability,
+        })
+    }
+
+    /// Only the dense local features `(B, 64, H/8, W/8)` (not normalised) of a pass: the
+    /// keypoint and reliability heads are skipped (what dense-feature users need).
+    pub fn forward_features(&self, x: &Tensor) -> Result<Tensor, XFeatError> {
+        let _span = tracing::debug_span!("xfeat.net_features").entered();
+        let _guard = tch::no_grad_guard();
+        check_net_input(x)?;
+        let x = x.f_to_device(self.device)?;
+        let x = x.f_mean_dim([1i64].as_slice(), true, None::<Kind>)?;
+        let x = x.f_instance_norm(None::<&Tensor>, None, None, None, true, 0.1, IN_EPS, true)?;
+        self.trunk(&x)
+    }
+
+    /// Backbone and fusion from the instance-normalised gray input to the dense features.
+    fn trunk(&self, x: &Tensor) -> Result<Tensor, XFeatError> {
+        let x1 = sequence(&self.block1, x)?;
         let skip = self.skip1.forward(&x.f_avg_pool2d(
             [4, 4],
             [4, 4],
@@ -281,23 +317,8 @@ impl XFeatModel {
         let x4 = x4.f_upsample_bilinear2d(size3, false, None::<f64>, None::<f64>)?;
         let x5 = x5.f_upsample_bilinear2d(size3, false, None::<f64>, None::<f64>)?;
         let fused = x3.f_add(&x4)?.f_add(&x5)?;
-        let feats = self
-            .block_fusion_out
-            .forward(&sequence(&self.block_fusion, &fused)?)?;
-        let mut reliability = self
-            .heatmap_out
-            .forward(&sequence(&self.heatmap_head, &feats)?)?;
-        let reliability = reliability.f_sigmoid_()?;
-        let keypoint_logits = self
-            .keypoint_out
-            .forward(&sequence(&self.keypoint_head, &x.f_pixel_unshuffle(8)?)?)?;
-        let heatmap = keypoint_heatmap(&keypoint_logits)?;
-        Ok(XFeatOutput {
-            feats,
-            keypoint_logits,
-            heatmap,
-            reliability,
-        })
+        self.block_fusion_out
+            .forward(&sequence(&self.block_fusion, &fused)?)
     }
 }
 

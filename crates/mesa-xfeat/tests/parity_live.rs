@@ -110,7 +110,7 @@ fn live_python_parity() {
         );
         common::assert_close(
             &format!("i{n} heatmap"),
-            &o.heatmap.get(0),
+            &o.heatmap().unwrap().get(0),
             &v[&format!("i{n}.heatmap")],
             1e-4,
         );

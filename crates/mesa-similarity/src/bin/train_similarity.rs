@@ -697,12 +697,10 @@ fn main() -> Result<()> {
 
     // Synthetic scenes: disjoint seed ranges for train / validation / held-out evaluation.
     let t = Instant::now();
-    let n_syn = if args.eval_only {
-        0
-    } else {
-        args.synth_pairs as u64
-    };
-    train_src.synth = render_synth(1000..1000 + n_syn)
+    // --eval-only renders no training scenes but the same validation scenes as training did.
+    let n_syn = args.synth_pairs as u64;
+    let n_train_syn = if args.eval_only { 0 } else { n_syn };
+    train_src.synth = render_synth(1000..1000 + n_train_syn)
         .into_iter()
         .map(|p| p.geometry)
         .collect();
@@ -827,7 +825,19 @@ fn main() -> Result<()> {
 
     // Calibration per backend on the validation pairs.
     let (vl, vfig, learned_raw, overlap) = val.run(&model, grid);
-    let (cov_raw, des_raw) = baseline_raw(&val.batches, grid, &model.card.coverage);
+    // Per-area baselines always on per-area descriptors (the validation batches hold the
+    // head's own feature mode).
+    let (cov_raw, des_raw) = match mode {
+        FeatureMode::PerArea => baseline_raw(&val.batches, grid, &model.card.coverage),
+        FeatureMode::SharedMap => {
+            let per_area: Vec<Batch> = val
+                .groups
+                .chunks((args.batch / 2).max(1))
+                .map(|c| describe(backbone.as_ref(), c, n_patch, FeatureMode::PerArea))
+                .collect::<Result<_>>()?;
+            baseline_raw(&per_area, grid, &model.card.coverage)
+        }
+    };
     let mut validation = json!({"learned": vfig});
     // Every backend × feature mode is calibrated on the validation pairs through the path it
     // runs at inference: per-area scores on the area images of the validation batches (valid for
