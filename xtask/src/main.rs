@@ -11,13 +11,13 @@ use clap::{Parser, Subcommand};
 mod auc;
 mod bench;
 mod demo;
+mod eval;
 mod maxflow;
 mod paths;
 mod setup;
 mod synth;
 mod test;
 mod train;
-mod eval;
 
 #[derive(Parser, Debug)]
 #[command(name = "cargo xtask", about = "mesa-rs project automation")]

@@ -287,7 +287,12 @@ fn ablation_switches_change_behaviour_in_the_expected_direction() {
     assert!(stat(&dense, "similarity_calls") > stat(&paper, "similarity_calls"));
     // The union of both directions keeps at least the intersection's matches.
     let union = with("union", &["--union"]);
-    assert!(n(&union) >= n(&paper), "union {} < both {}", n(&union), n(&paper));
+    assert!(
+        n(&union) >= n(&paper),
+        "union {} < both {}",
+        n(&union),
+        n(&paper)
+    );
     // E_self alone and the graph-free dense CSD still run and produce matches.
     assert!(n(&with("self", &["--refine", "self"])) > 0);
     assert!(n(&with("csd", &["--dense-csd"])) > 0);

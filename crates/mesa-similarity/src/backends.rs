@@ -541,20 +541,22 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
     ) -> Result<Vec<f32>, SimilarityError> {
         check_pairs(pairs)?;
         let mut out = vec![0f32; pairs.len()];
-        let kept: Vec<usize> =
-            if self.features.mode() == FeatureMode::SharedMap && self.gate_min_matches > 0 {
-                let boxes: Vec<(BoxF, BoxF)> = pairs
-                    .iter()
-                    .map(|p| self.features.box_pair(p))
-                    .collect::<Result<_, _>>()?;
-                let pm = self.features.patch_matches(self.gate_min_cosine)?;
-                (0..pairs.len())
-                    .filter(|&i| pm.count_between(&boxes[i].0, &boxes[i].1) >= self.gate_min_matches)
-                    .collect()
-            } else {
-                (0..pairs.len()).collect()
-            };
-        let pairs_kept: Vec<(AreaImageRef, AreaImageRef)> = kept.iter().map(|&i| pairs[i]).collect();
+        let kept: Vec<usize> = if self.features.mode() == FeatureMode::SharedMap
+            && self.gate_min_matches > 0
+        {
+            let boxes: Vec<(BoxF, BoxF)> = pairs
+                .iter()
+                .map(|p| self.features.box_pair(p))
+                .collect::<Result<_, _>>()?;
+            let pm = self.features.patch_matches(self.gate_min_cosine)?;
+            (0..pairs.len())
+                .filter(|&i| pm.count_between(&boxes[i].0, &boxes[i].1) >= self.gate_min_matches)
+                .collect()
+        } else {
+            (0..pairs.len()).collect()
+        };
+        let pairs_kept: Vec<(AreaImageRef, AreaImageRef)> =
+            kept.iter().map(|&i| pairs[i]).collect();
         self.features.ensure(&all_refs(&pairs_kept))?;
         let g = self.features.area_config().grid() as i64;
         let mut scored = Vec::with_capacity(pairs_kept.len());

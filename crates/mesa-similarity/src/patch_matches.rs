@@ -91,7 +91,10 @@ fn inside(b: &BoxF, p: &[f32; 2]) -> bool {
 /// Rows of the cosine matrix computed at once (bounds memory to `ROW_CHUNK · N1` floats).
 const ROW_CHUNK: i64 = 1024;
 
-fn valid_patches(map: &Tensor, grid: &PatchGrid) -> Result<(Tensor, Vec<[f32; 2]>), SimilarityError> {
+fn valid_patches(
+    map: &Tensor,
+    grid: &PatchGrid,
+) -> Result<(Tensor, Vec<[f32; 2]>), SimilarityError> {
     let c = map.size()[1];
     let mut idx = Vec::new();
     let mut xy = Vec::new();

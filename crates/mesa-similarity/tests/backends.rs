@@ -413,7 +413,12 @@ fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
     let mut sim = LearnedSimilarity::new(&xfeat, model, &pair.rgb0, &pair.rgb1, mode).unwrap();
     let s = sim.score(&refs).unwrap();
     assert!(s.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(s[0] > s[1] + 0.3, "learned: true {} vs disjoint {}", s[0], s[1]);
+    assert!(
+        s[0] > s[1] + 0.3,
+        "learned: true {} vs disjoint {}",
+        s[0],
+        s[1]
+    );
     // Shared-map coverage (whole-image patch matches) with the card's calibration.
     let mut cov = mesa_similarity::CoverageSimilarity::new(
         &xfeat,
@@ -426,5 +431,10 @@ fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
     .unwrap();
     let c = cov.score(&refs).unwrap();
     assert!(c.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(c[0] > 0.5 && c[1] < 0.1, "coverage: true {} vs disjoint {}", c[0], c[1]);
+    assert!(
+        c[0] > 0.5 && c[1] < 0.1,
+        "coverage: true {} vs disjoint {}",
+        c[0],
+        c[1]
+    );
 }

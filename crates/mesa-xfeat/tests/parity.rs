@@ -60,7 +60,12 @@ fn synthetic_vectors_match_the_python_package() {
     let out = xfeat.forward(&pre.tensor).unwrap();
     let dense = xfeat.dense_features(&[&img0]).unwrap();
     common::assert_close("dense", &dense.get(0), &v["i0.dense"], 1e-4);
-    common::assert_close("heatmap", &out.heatmap().unwrap().get(0), &v["i0.heatmap"], 1e-4);
+    common::assert_close(
+        "heatmap",
+        &out.heatmap().unwrap().get(0),
+        &v["i0.heatmap"],
+        1e-4,
+    );
     common::assert_close(
         "reliability",
         &out.reliability.get(0),

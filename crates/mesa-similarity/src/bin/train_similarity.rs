@@ -852,7 +852,10 @@ fn main() -> Result<()> {
         FeatureMode::PerArea => fits.insert(0, ("learned".into(), learned_raw, overlap.clone())),
         FeatureMode::SharedMap => {
             let (r, o) = shared_map_raw(&val.groups, backbone.as_ref(), &model, "learned")?;
-            fits.insert(0, (calibration_key("learned", FeatureMode::SharedMap), r, o));
+            fits.insert(
+                0,
+                (calibration_key("learned", FeatureMode::SharedMap), r, o),
+            );
         }
     }
     for b in ["coverage", "descriptor"] {
@@ -924,7 +927,11 @@ fn main() -> Result<()> {
         "coverage_shared_map",
     ];
     let aucs: Vec<f64> = names.iter().map(|n| mean_auc(n)).collect();
-    let best = if aucs[3] > aucs[4] { "learned" } else { "coverage" };
+    let best = if aucs[3] > aucs[4] {
+        "learned"
+    } else {
+        "coverage"
+    };
     println!(
         "mean held-out ROC-AUC: {} → default backend {best} (shared map)",
         names
