@@ -27,7 +27,8 @@ use crate::{paths, setup};
 /// Arguments of `cargo xtask eval`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Set: oxford-boat, oxford-graf, rgbd-kinect, synthetic, or all.
+    /// Set: oxford-boat, oxford-graf, rgbd-kinect, synthetic, all (area matching), or
+    /// similarity (similarity-only evaluation of the shipped model).
     pub set: String,
     /// Folder holding the real sets (default: $MESA_DATA_DIR).
     #[arg(long)]
@@ -385,6 +386,38 @@ fn csv(runs: &[Run]) -> String {
     s
 }
 
+/// `cargo xtask eval similarity`: the similarity-only evaluation (ROC-AUC of "overlap > 30 %",
+/// Spearman with GT overlap, calibrated means, ms per pair) of every backend and feature mode
+/// of the shipped model on held-out area pairs (synthetic scenes and the `--root` sets), by the
+/// trainer's `--eval-only --no-save` (the model folder is not modified).
+fn eval_similarity(args: &Args, cargo: &str) -> Result<u8> {
+    let model = paths::root().join("models").join("similarity-v3");
+    let mut cmd = Command::new(cargo);
+    cmd.args([
+        "run",
+        "--release",
+        "-p",
+        "mesa-similarity",
+        "--bin",
+        "train_similarity",
+        "--",
+        "--eval-only",
+        "--no-save",
+        "--features",
+        "shared-map",
+        "--out",
+    ])
+    .arg(&model)
+    .current_dir(paths::root());
+    if let Ok(root) = data_root(args) {
+        cmd.arg("--eval-data").arg(root);
+    }
+    let status = cmd
+        .status()
+        .context("cannot start the similarity evaluation")?;
+    Ok(if status.success() { 0 } else { 1 })
+}
+
 /// Runs `cargo xtask eval`; returns the exit code.
 pub fn run(args: Args) -> Result<u8> {
     if !setup::is_complete() {
@@ -392,6 +425,9 @@ pub fn run(args: Args) -> Result<u8> {
         setup::ensure(&setup::Args::default())?;
     }
     let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    if args.set == "similarity" {
+        return eval_similarity(&args, &cargo);
+    }
     let status = Command::new(cargo)
         .args(["build", "--release", "-p", "mesa-cli"])
         .current_dir(paths::root())
@@ -410,6 +446,9 @@ pub fn run(args: Args) -> Result<u8> {
     for set in sets {
         let out = args.out.join(set);
         std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+        // Absolute: `mesa batch` resolves relative paths against the pairs file's folder.
+        let out =
+            std::fs::canonicalize(&out).with_context(|| format!("resolving {}", out.display()))?;
         let items = if set == "synthetic" {
             synthetic_items(&args, &out.join("scenes"))?
         } else {

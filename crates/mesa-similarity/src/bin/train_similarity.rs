@@ -115,6 +115,9 @@ struct Args {
     /// Skip training: load `--out`, refit calibration, re-evaluate and rewrite its card.
     #[arg(long)]
     eval_only: bool,
+    /// With --eval-only: print the tables but leave the model folder untouched.
+    #[arg(long)]
+    no_save: bool,
 }
 
 const OPENCV_DOC: &str = "/usr/share/doc/opencv-doc/examples/data";
@@ -978,6 +981,10 @@ fn main() -> Result<()> {
     model.card.evaluation = evaluation;
     model.card.best_backend = best.into();
     model.card.best_feature_mode = FeatureMode::SharedMap;
+    if args.eval_only && args.no_save {
+        println!("--no-save: {} left unchanged", args.out.display());
+        return Ok(());
+    }
     model.save(&args.out)?;
     println!(
         "wrote {} ({:.0} s)",
