@@ -22,6 +22,7 @@ use mesa_eval::geometry::Intrinsics;
 use mesa_eval::gt::GtGeometry;
 use serde_json::{json, Value};
 
+use crate::eval_points::{self, PointPair, PoseGt};
 use crate::{paths, setup};
 
 /// Arguments of `cargo xtask eval`.
@@ -51,6 +52,9 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Skip the point half (plain XFeat vs MESA+XFeat: MMA, pose AUC).
+    #[arg(long)]
+    pub no_points: bool,
     /// Extra arguments for `mesa batch` (after `--`).
     #[arg(last = true)]
     pub mesa_args: Vec<String>,
@@ -62,7 +66,9 @@ struct EvalItem {
     image0: PathBuf,
     image1: PathBuf,
     masks: Option<(PathBuf, PathBuf)>,
-    gt: Box<dyn GtGeometry>,
+    /// Dense GT (area metrics, MMA); `None` for pose-only sets (ScanNet without depth).
+    gt: Option<Box<dyn GtGeometry>>,
+    pose: Option<PoseGt>,
 }
 
 /// Depth + pose GT of a rendered synthetic pair (mesa-synth's own warp, depth-consistent).
@@ -130,23 +136,70 @@ fn real_items(set: &str, root: &Path) -> Result<Vec<EvalItem>> {
             v.extend(seq.pairs_with_step(2)?);
             v
         }
+        "scannet-scene0002" => return scannet_items(&dir),
         other => bail!("unknown set {other:?}"),
     };
     pairs
         .into_iter()
         .map(|p| {
-            let gt = p
-                .load_gt()?
-                .with_context(|| format!("pair {} has no dense GT", p.name))?;
+            let gt = Some(
+                p.load_gt()?
+                    .with_context(|| format!("pair {} has no dense GT", p.name))?,
+            );
+            let pose = match (p.k0, p.k1, p.cam1_from_cam0) {
+                (Some(k0), Some(k1), Some(cam1_from_cam0)) => Some(PoseGt {
+                    k0,
+                    k1,
+                    cam1_from_cam0,
+                }),
+                _ => None,
+            };
             Ok(EvalItem {
                 name: p.name,
                 image0: p.image0,
                 image1: p.image1,
                 masks: None,
                 gt,
+                pose,
             })
         })
         .collect()
+}
+
+/// The ScanNet scene: frame pairs 5, 10 and 15 frames apart, masks from its GT label maps
+/// (`label-filt/N.png`, a real segmentation standing in for SAM), pose GT only (no depth).
+fn scannet_items(dir: &Path) -> Result<Vec<EvalItem>> {
+    let scene = mesa_eval::datasets::ScanNetScene::open(dir)?;
+    let ids = scene.frame_ids()?;
+    let mut items = Vec::new();
+    for gap in [5, 10, 15] {
+        for (k, &id0) in ids.iter().enumerate() {
+            let Some(&id1) = ids.get(k + gap) else {
+                continue;
+            };
+            let p = scene.pair(id0, id1)?;
+            let labels = |id: u32| dir.join("label-filt").join(format!("{id}.png"));
+            let masks = (labels(id0).is_file() && labels(id1).is_file())
+                .then(|| (labels(id0), labels(id1)));
+            let pose = match (p.k0, p.k1, p.cam1_from_cam0) {
+                (Some(k0), Some(k1), Some(cam1_from_cam0)) => Some(PoseGt {
+                    k0,
+                    k1,
+                    cam1_from_cam0,
+                }),
+                _ => None,
+            };
+            items.push(EvalItem {
+                name: p.name.clone(),
+                image0: p.image0.clone(),
+                image1: p.image1.clone(),
+                masks,
+                gt: p.load_gt()?,
+                pose,
+            });
+        }
+    }
+    Ok(items)
 }
 
 fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
@@ -186,6 +239,19 @@ fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
         let rel = |s: usize, d: usize| {
             mesa_synth::gt::relative_pose(&cams[s].world_from_camera, &cams[d].world_from_camera)
         };
+        // mesa-synth's principal point is in continuous coordinates (pixel (0, 0) spans
+        // [0, 1)); point matchers report pixel centres at integers (OpenCV's convention).
+        let k =
+            |c: &mesa_synth::math::Intrinsics| Intrinsics::new(c.fx, c.fy, c.cx - 0.5, c.cy - 0.5);
+        let r = rel(0, 1);
+        let pose = PoseGt {
+            k0: k(&cams[0].intrinsics),
+            k1: k(&cams[1].intrinsics),
+            cam1_from_cam0: mesa_eval::geometry::RigidTransform {
+                rotation: mesa_eval::geometry::Mat3(r.rotation.0),
+                translation: [r.translation.x, r.translation.y, r.translation.z],
+            },
+        };
         let gt = SynthGt {
             intrinsics: [cams[0].intrinsics, cams[1].intrinsics],
             depth: [views[0].depth.clone(), views[1].depth.clone()],
@@ -197,7 +263,8 @@ fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
             image0: imgs[0].clone(),
             image1: imgs[1].clone(),
             masks: Some((masks[0].clone(), masks[1].clone())),
-            gt: Box::new(gt),
+            gt: Some(Box::new(gt)),
+            pose: Some(pose),
         });
     }
     Ok(items)
@@ -230,6 +297,9 @@ struct Run {
     calls: Vec<f64>,
     pruned_share: Vec<f64>,
     timings: std::collections::BTreeMap<String, Vec<f64>>,
+    points: Vec<PointPair>,
+    /// Area matches per finished pair (with or without dense GT).
+    match_counts: Vec<usize>,
 }
 
 fn run_backend(
@@ -252,6 +322,11 @@ fn run_backend(
         .arg(&out_dir)
         .args(["--similarity", similarity, "--features", &args.features])
         .args(["--jobs", &args.jobs.to_string()])
+        .args(if args.no_points {
+            &[][..]
+        } else {
+            &["--points"][..]
+        })
         .args(&args.mesa_args)
         .status()
         .with_context(|| format!("starting {}", mesa.display()))?;
@@ -265,6 +340,8 @@ fn run_backend(
         calls: Vec::new(),
         pruned_share: Vec::new(),
         timings: Default::default(),
+        points: Vec::new(),
+        match_counts: Vec::new(),
     };
     for (i, item) in items.iter().enumerate() {
         let path = out_dir.join(format!("pair_{:05}.json", i + 1));
@@ -282,10 +359,11 @@ fn run_backend(
                     .collect()
             })
             .unwrap_or_default();
-        run.metrics.push((
-            item.name.clone(),
-            evaluate_area_pair(item.gt.as_ref(), &matches),
-        ));
+        run.match_counts.push(matches.len());
+        if let Some(gt) = &item.gt {
+            run.metrics
+                .push((item.name.clone(), evaluate_area_pair(gt.as_ref(), &matches)));
+        }
         let stats = &v["stats"];
         let calls = stats["similarity_calls"].as_f64().unwrap_or(0.0);
         let pruned = stats["pruned"].as_f64().unwrap_or(0.0);
@@ -299,6 +377,18 @@ fn run_backend(
                     run.timings.entry(k.clone()).or_default().push(ms);
                 }
             }
+        }
+        if !args.no_points {
+            let ms = stats["timings_ms"]["total"].as_f64().unwrap_or(f64::NAN)
+                + stats["timings_ms"]["points"].as_f64().unwrap_or(f64::NAN);
+            let c = eval_points::parse_correspondences(&v["correspondences"]);
+            run.points.push(eval_points::point_metrics(
+                &item.name,
+                &c,
+                item.gt.as_deref(),
+                item.pose.as_ref(),
+                ms,
+            ));
         }
     }
     Ok(run)
@@ -351,6 +441,15 @@ fn table(set: &str, runs: &[Run]) -> (String, Value) {
         );
         if r.failed > 0 {
             let _ = writeln!(s, "    ({} pairs failed or unfinished)", r.failed);
+        }
+        if r.metrics.len() < r.match_counts.len() {
+            let n = r.match_counts.len();
+            let mean = r.match_counts.iter().sum::<usize>() as f64 / n.max(1) as f64;
+            let _ = writeln!(
+                s,
+                "    ({} of {n} pairs have no dense GT, so no area metrics; {mean:.1} area matches per pair over all {n})",
+                n - r.metrics.len()
+            );
         }
         let timings: serde_json::Map<String, Value> = r
             .timings
@@ -438,7 +537,13 @@ pub fn run(args: Args) -> Result<u8> {
     }
     let mesa = paths::root().join("target").join("release").join("mesa");
     let sets: Vec<&str> = match args.set.as_str() {
-        "all" => vec!["oxford-boat", "oxford-graf", "rgbd-kinect", "synthetic"],
+        "all" => vec![
+            "oxford-boat",
+            "oxford-graf",
+            "rgbd-kinect",
+            "scannet-scene0002",
+            "synthetic",
+        ],
         s => vec![s],
     };
     let mut report = String::new();
@@ -479,7 +584,31 @@ pub fn run(args: Args) -> Result<u8> {
         for sim in &args.similarity {
             runs.push(run_backend(&args, &mesa, &items, &pairs_file, &out, sim)?);
         }
-        let (text, v) = table(set, &runs);
+        let (mut text, mut v) = table(set, &runs);
+        if !args.no_points {
+            let pairs: Vec<eval_points::PlainPair> = items
+                .iter()
+                .map(|it| {
+                    (
+                        it.name.clone(),
+                        it.image0.as_path(),
+                        it.image1.as_path(),
+                        it.gt.as_deref(),
+                        it.pose.as_ref(),
+                    )
+                })
+                .collect();
+            let mut methods = vec![(
+                "XFeat (full image)".to_string(),
+                eval_points::run_plain(&mesa, &pairs, &out)?,
+            )];
+            for r in &runs {
+                methods.push((format!("MESA+XFeat ({})", r.similarity), r.points.clone()));
+            }
+            let (t, pv) = eval_points::table(&methods);
+            text.push_str(&t);
+            v["points"] = pv;
+        }
         print!("{text}");
         report.push_str(&text);
         std::fs::write(out.join("pairs.csv"), csv(&runs))?;

@@ -12,6 +12,7 @@ mod auc;
 mod bench;
 mod demo;
 mod eval;
+mod eval_points;
 mod maxflow;
 mod paths;
 mod setup;

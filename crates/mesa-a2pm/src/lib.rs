@@ -8,12 +8,14 @@
 #![warn(missing_docs)]
 
 mod crop;
+pub mod geometric;
 mod merge;
 
 pub use crop::{cut_crop, plan_crop, AreaCrop, CropConfig, CropMode};
+pub use geometric::GeometricFilterConfig;
 pub use merge::grid_nms;
 
-use mesa_core::{BoxF, CoreError, Correspondence, PointMatcher, RgbImage};
+use mesa_core::{BoxF, CoreError, Correspondence, PointMatcher, RgbImage, Size};
 
 /// Errors of A2PM.
 #[derive(Debug, thiserror::Error)]
@@ -53,7 +55,20 @@ pub struct A2pmConfig {
     pub nms_cell_px: f32,
     /// Drop a match whose endpoints fall outside their own area boxes (image frame).
     pub reject_outside_area: bool,
+    /// Global match collection (design §8): when the matched areas' boxes cover less than this
+    /// share of either image ([`cover_ratio`]), the point matcher also matches the two whole
+    /// images (original-aspect crops of the full frames at the matcher's input size) and those
+    /// matches join the merge. 0 disables it.
+    #[serde(default)]
+    pub global_collect_below: f32,
+    /// Geometric area filter ([`geometric`]): drop every match of an area that disagrees with
+    /// the fundamental matrix fitted to all areas' matches. `None` disables it.
+    #[serde(default)]
+    pub geometric_filter: Option<GeometricFilterConfig>,
 }
+
+/// The design's global-collection threshold: areas covering < 60 % of an image.
+pub const GLOBAL_COLLECT_BELOW: f32 = 0.6;
 
 impl Default for A2pmConfig {
     fn default() -> Self {
@@ -61,8 +76,33 @@ impl Default for A2pmConfig {
             crop: CropConfig::default(),
             nms_cell_px: 2.0,
             reject_outside_area: false,
+            global_collect_below: 0.0,
+            geometric_filter: None,
         }
     }
+}
+
+/// Share of an image of size `image` covered by the union of `boxes` (image frame), on a grid of
+/// `cell_px` cells (a cell counts when its centre lies in a box). 0 for an empty image.
+pub fn cover_ratio(boxes: &[BoxF], image: Size, cell_px: f32) -> f32 {
+    let cell = if cell_px > 0.0 { cell_px } else { 1.0 };
+    let cols = (image.width as f32 / cell).ceil() as usize;
+    let rows = (image.height as f32 / cell).ceil() as usize;
+    if cols == 0 || rows == 0 {
+        return 0.0;
+    }
+    let mut covered = vec![false; cols * rows];
+    for b in boxes.iter().filter(|b| b.is_valid()) {
+        // Cells whose centre (c + 0.5)·cell lies in [x0, x1).
+        let first = |lo: f32| ((lo / cell - 0.5).ceil().max(0.0)) as usize;
+        let end = |hi: f32, n: usize| (((hi / cell - 0.5).ceil()).max(0.0) as usize).min(n);
+        for r in first(b.y0)..end(b.y1, rows) {
+            for c in first(b.x0)..end(b.x1, cols) {
+                covered[r * cols + c] = true;
+            }
+        }
+    }
+    covered.iter().filter(|&&v| v).count() as f32 / covered.len() as f32
 }
 
 /// Matches of one area pair, in image frames.
@@ -81,6 +121,12 @@ pub struct AreaPointMatches {
 pub struct PointMatches {
     /// Per area pair, before merging.
     pub per_area: Vec<AreaPointMatches>,
+    /// Share of image 0 and of image 1 covered by the matched area boxes ([`cover_ratio`]).
+    pub cover: (f32, f32),
+    /// Whole-image matches added by global collection (image frames), when it ran.
+    pub global: Option<Vec<Correspondence>>,
+    /// Areas (indices into `per_area`) whose matches the geometric filter dropped.
+    pub rejected_areas: Vec<usize>,
     /// All areas' matches merged and de-duplicated, in image frames.
     pub merged: Vec<Correspondence>,
 }
@@ -134,17 +180,86 @@ pub fn match_points_in_areas(
             correspondences,
         });
     }
+    let boxes0: Vec<BoxF> = area_pairs_in_image.iter().map(|p| p.0).collect();
+    let boxes1: Vec<BoxF> = area_pairs_in_image.iter().map(|p| p.1).collect();
+    let cover = (
+        cover_ratio(&boxes0, image0.size(), COVER_CELL_PX),
+        cover_ratio(&boxes1, image1.size(), COVER_CELL_PX),
+    );
+    let global = if config.global_collect_below > 0.0
+        && cover.0.min(cover.1) < config.global_collect_below
+    {
+        let _span =
+            tracing::info_span!("a2pm_global", cover0 = cover.0, cover1 = cover.1).entered();
+        let whole = CropConfig {
+            mode: CropMode::Oar,
+            spread: 1.0,
+            crop_size,
+        };
+        let index = area_pairs_in_image.len();
+        let crop0 = plan_crop(image0.size().full_box(), image0.size(), &whole)
+            .ok_or_else(|| invalid(index, image0.size().full_box(), image0))?;
+        let crop1 = plan_crop(image1.size().full_box(), image1.size(), &whole)
+            .ok_or_else(|| invalid(index, image1.size().full_box(), image1))?;
+        let in_crops = matcher
+            .match_pair(&cut_crop(image0, &crop0), &cut_crop(image1, &crop1))
+            .map_err(|source| A2pmError::Matcher { index, source })?;
+        Some(
+            in_crops
+                .iter()
+                .map(|c| {
+                    let (x0, y0) = crop0.image_from_crop.apply_f32(c.x0, c.y0);
+                    let (x1, y1) = crop1.image_from_crop.apply_f32(c.x1, c.y1);
+                    Correspondence {
+                        x0,
+                        y0,
+                        x1,
+                        y1,
+                        score: c.score,
+                    }
+                })
+                .collect::<Vec<_>>(),
+        )
+    } else {
+        None
+    };
+    let rejected_areas: Vec<usize> = match &config.geometric_filter {
+        Some(filter) => {
+            let _span = tracing::info_span!("a2pm_geometric_filter").entered();
+            let areas: Vec<&[Correspondence]> = per_area
+                .iter()
+                .map(|a| a.correspondences.as_slice())
+                .collect();
+            let extra = global.as_deref().unwrap_or(&[]);
+            geometric::consistent_areas(&areas, extra, filter)
+                .map(|keep| (0..keep.len()).filter(|&i| !keep[i]).collect())
+                .unwrap_or_default()
+        }
+        None => Vec::new(),
+    };
     let all: Vec<Correspondence> = per_area
         .iter()
-        .flat_map(|a| a.correspondences.iter().copied())
+        .enumerate()
+        .filter(|(i, _)| !rejected_areas.contains(i))
+        .flat_map(|(_, a)| a.correspondences.iter().copied())
+        .chain(global.iter().flatten().copied())
         .collect();
     let merged = if config.nms_cell_px > 0.0 {
         grid_nms(&all, config.nms_cell_px)
     } else {
         all
     };
-    Ok(PointMatches { per_area, merged })
+    Ok(PointMatches {
+        per_area,
+        cover,
+        global,
+        rejected_areas,
+        merged,
+    })
 }
+
+/// Cell size of the cover ratio that decides global collection.
+const COVER_CELL_PX: f32 = 4.0;
 
 fn contains(b: &BoxF, x: f32, y: f32) -> bool {
     x >= b.x0 && x < b.x1 && y >= b.y0 && y < b.y1
@@ -236,5 +351,56 @@ mod tests {
         )
         .unwrap_err();
         assert!(e.to_string().starts_with("area 1:"), "{e}");
+    }
+
+    #[test]
+    fn cover_ratio_matches_exact_areas_of_disjoint_and_overlapping_boxes() {
+        let size = Size::new(100, 80);
+        let a = BoxF::new(0.0, 0.0, 40.0, 40.0);
+        let b = BoxF::new(20.0, 20.0, 60.0, 60.0);
+        assert_eq!(cover_ratio(&[], size, 4.0), 0.0);
+        assert!((cover_ratio(&[a], size, 1.0) - 1600.0 / 8000.0).abs() < 1e-6);
+        // Union = 1600 + 1600 − 400.
+        assert!((cover_ratio(&[a, b], size, 1.0) - 2800.0 / 8000.0).abs() < 1e-6);
+        assert!((cover_ratio(&[a, b], size, 4.0) - 2800.0 / 8000.0).abs() < 0.02);
+        assert_eq!(cover_ratio(&[size.full_box()], size, 4.0), 1.0);
+        let bad = BoxF::new(f32::NAN, 0.0, 10.0, 10.0);
+        assert_eq!(cover_ratio(&[bad], size, 4.0), 0.0);
+    }
+
+    #[test]
+    fn global_collection_runs_only_when_areas_cover_too_little() {
+        let img = RgbImage::black(400, 300);
+        let small = (
+            BoxF::new(0.0, 0.0, 100.0, 100.0),
+            BoxF::new(0.0, 0.0, 100.0, 100.0),
+        );
+        let big = (img.size().full_box(), img.size().full_box());
+        let cfg = A2pmConfig {
+            global_collect_below: GLOBAL_COLLECT_BELOW,
+            nms_cell_px: 0.0,
+            ..A2pmConfig::default()
+        };
+        let out = match_points_in_areas(&img, &img, &[small], &mut CentreMatcher, &cfg).unwrap();
+        let g = out
+            .global
+            .as_ref()
+            .expect("small areas trigger global collection");
+        // The whole-image crop's centre maps to the image centre.
+        assert!(
+            (g[0].x0 - 200.0).abs() < 1e-3 && (g[0].y1 - 150.0).abs() < 1e-3,
+            "{g:?}"
+        );
+        assert_eq!(out.merged.len(), 2);
+        assert!(out.cover.0 < 0.1);
+        let out = match_points_in_areas(&img, &img, &[big], &mut CentreMatcher, &cfg).unwrap();
+        assert!(out.global.is_none());
+        assert_eq!(out.merged.len(), 1);
+        let off = A2pmConfig {
+            nms_cell_px: 0.0,
+            ..A2pmConfig::default()
+        };
+        let out = match_points_in_areas(&img, &img, &[small], &mut CentreMatcher, &off).unwrap();
+        assert!(out.global.is_none());
     }
 }

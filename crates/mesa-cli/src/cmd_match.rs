@@ -5,13 +5,13 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use mesa::{A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, PairAreaMatches, SimilarityFactory};
-use mesa_core::{AreaSimilarity, CoreError, Masks, RgbImage, Size};
+use mesa_core::{AreaSimilarity, CoreError, Masks, PointMatcher, RgbImage, Size};
 use mesa_masks::{viz, LoadOptions};
 use mesa_segment::{Segmenter, SegmenterConfig};
 use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
-    Calibration, CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode,
-    LearnedModel, LearnedSimilarity, ModelCard,
+    CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedModel,
+    LearnedSimilarity, ModelCard,
 };
 use serde::Serialize;
 use tch::Device;
@@ -91,6 +91,16 @@ pub struct MatchOptions {
     /// Default: the mode recorded as best in the model card.
     #[arg(long, value_enum)]
     pub features: Option<Features>,
+    /// Learned similarity, shared-map features: pairs whose calibrated coverage is below this
+    /// skip the head and score 0 (a cheap cascade; 0 = only pairs with no patch match at all
+    /// skip it).
+    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_GATE_MIN_COVERAGE)]
+    pub gate_coverage: f32,
+    /// Learned similarity, shared-map features: per matcher query, the head re-scores only each
+    /// area's this many best coverage candidates; the others keep their coverage score
+    /// (0 = the head scores every pair through the gate).
+    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_HEAD_TOP_K)]
+    pub head_top_k: usize,
     /// Compute device.
     #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceKind,
@@ -100,6 +110,19 @@ pub struct MatchOptions {
     /// Keypoints per crop for --points.
     #[arg(long, default_value_t = 2048)]
     pub top_k: usize,
+    /// With --points: the point matcher inside the crops: `xfeat` (built in) or
+    /// `torchscript:PATH` (a TorchScript module `forward(image0, image1) -> (N, 4|5)`, see
+    /// docs/a2pm.md).
+    #[arg(long, default_value = "xfeat")]
+    pub matcher: String,
+    /// With --points: also match the whole images when the matched areas cover less than this
+    /// share of either image (global match collection, design §8; 0 = never).
+    #[arg(long, default_value_t = mesa::GLOBAL_COLLECT_BELOW)]
+    pub global_collect: f32,
+    /// With --points: drop the matches of areas that disagree with the fundamental matrix fitted
+    /// to all areas' matches (geometric area filter, design §8).
+    #[arg(long)]
+    pub geo_filter: bool,
 }
 
 /// Arguments of `mesa match`.
@@ -145,6 +168,23 @@ struct Output<'a> {
     stats: &'a mesa::PairStats,
     #[serde(skip_serializing_if = "Option::is_none")]
     correspondences: Option<Vec<[f32; 5]>>,
+    /// With --points: how the correspondences were made.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    points: Option<PointsInfo>,
+}
+
+/// A2PM facts of one pair (with --points).
+#[derive(Serialize)]
+struct PointsInfo {
+    /// Share of image 0 / image 1 covered by the matched area boxes.
+    cover0: f32,
+    cover1: f32,
+    /// Whole-image matches added by global collection (0 when it did not run).
+    global_matches: usize,
+    /// Matches inside areas, before merging.
+    area_matches: usize,
+    /// Area matches whose point matches the geometric filter dropped (indices into `matches`).
+    rejected_areas: Vec<usize>,
 }
 
 /// The project's shipped model folder.
@@ -200,23 +240,20 @@ pub fn similarity_factory(
     card: &ModelCard,
     dev: Device,
     mode: FeatureMode,
+    gate_coverage: f32,
+    head_top_k: usize,
 ) -> anyhow::Result<SimilarityFactory> {
+    if !(0.0..=1.0).contains(&gate_coverage) {
+        anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
+    }
     // Every backend's calibration (raw score → [0, 1] with true ≈ 1, false ≈ 0) is fitted on
     // validation pairs and stored in the model card.
     let area = card.area;
     let coverage = CoverageConfig {
-        calibration: card
-            .calibration
-            .get(&calibration_key("coverage", mode))
-            .copied()
-            .unwrap_or(Calibration::Identity),
+        calibration: card.matcher_calibration_for(&calibration_key("coverage", mode)),
         ..card.coverage
     };
-    let descriptor_calibration = card
-        .calibration
-        .get(&calibration_key("descriptor", mode))
-        .copied()
-        .unwrap_or(Calibration::Identity);
+    let descriptor_calibration = card.matcher_calibration_for(&calibration_key("descriptor", mode));
     let weights = mesa_similarity::xfeat::default_weights();
     let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
     let backend = |e: mesa_similarity::SimilarityError| CoreError::Backend {
@@ -232,9 +269,11 @@ pub fn similarity_factory(
                 )
             })?);
             Box::new(move |i0: &RgbImage, i1: &RgbImage| {
-                let s =
+                let mut s =
                     LearnedSimilarity::new(Arc::clone(&backbone), Arc::clone(&model), i0, i1, mode)
                         .map_err(backend)?;
+                s.gate_min_coverage = gate_coverage;
+                s.head_top_k = head_top_k;
                 Ok(Box::new(s) as Box<dyn AreaSimilarity>)
             })
         }
@@ -283,7 +322,9 @@ pub struct Pipeline {
     matcher: AreaMatcher,
     frame: Size,
     kind: SimilarityKind,
-    points: Option<mesa_xfeat::XFeatMatcher>,
+    points: Option<Box<dyn PointMatcher>>,
+    global_collect: f32,
+    geo_filter: bool,
 }
 
 /// One matched pair: the §9 JSON and what it was made from.
@@ -317,12 +358,32 @@ impl Pipeline {
             Some(Features::PerArea) => FeatureMode::PerArea,
             None => card.best_feature_mode,
         };
-        let factory = similarity_factory(kind, &model_dir, &card, dev, mode)?;
+        let factory = similarity_factory(
+            kind,
+            &model_dir,
+            &card,
+            dev,
+            mode,
+            options.gate_coverage,
+            options.head_top_k,
+        )?;
         let matcher = AreaMatcher::new(config, factory)?;
-        let points = if options.points {
-            let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);
-            m.top_k = options.top_k;
-            Some(m)
+        let points: Option<Box<dyn PointMatcher>> = if options.points {
+            Some(match options.matcher.strip_prefix("torchscript:") {
+                Some(path) => Box::new(
+                    mesa_xfeat::TorchScriptMatcher::load(Path::new(path), dev)
+                        .with_context(|| format!("--matcher {}", options.matcher))?,
+                ),
+                None if options.matcher == "xfeat" => {
+                    let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);
+                    m.top_k = options.top_k;
+                    Box::new(m)
+                }
+                None => anyhow::bail!(
+                    "--matcher {}: expected `xfeat` or `torchscript:PATH`",
+                    options.matcher
+                ),
+            })
         } else {
             None
         };
@@ -331,6 +392,8 @@ impl Pipeline {
             frame,
             kind,
             points,
+            global_collect: options.global_collect,
+            geo_filter: options.geo_filter,
         })
     }
 
@@ -343,7 +406,7 @@ impl Pipeline {
     ) -> anyhow::Result<PairOutput> {
         let image0 = viz::load_rgb(image0_path)?;
         let image1 = viz::load_rgb(image1_path)?;
-        let result: PairAreaMatches = match masks {
+        let mut result: PairAreaMatches = match masks {
             Some((m0, m1)) => {
                 let masks0 = load_masks(m0, &image0, self.frame)?;
                 let masks1 = load_masks(m1, &image1, self.frame)?;
@@ -359,14 +422,36 @@ impl Pipeline {
                     .match_areas_segmenting(&image0, &image1, &seg)?
             }
         };
+        let mut points_info = None;
         let correspondences = match self.points.as_mut() {
             Some(point_matcher) => {
-                let points = A2pm::new(A2pmConfig::default()).match_points(
+                let started = std::time::Instant::now();
+                let config = A2pmConfig {
+                    global_collect_below: self.global_collect,
+                    geometric_filter: self.geo_filter.then(Default::default),
+                    ..A2pmConfig::default()
+                };
+                let points = A2pm::new(config).match_points(
                     &image0,
                     &image1,
                     &result,
-                    point_matcher,
+                    point_matcher.as_mut(),
                 )?;
+                result
+                    .stats
+                    .timings_ms
+                    .insert("points".into(), started.elapsed().as_secs_f64() * 1e3);
+                points_info = Some(PointsInfo {
+                    cover0: points.cover.0,
+                    cover1: points.cover.1,
+                    global_matches: points.global.as_ref().map_or(0, |g| g.len()),
+                    area_matches: points
+                        .per_area
+                        .iter()
+                        .map(|a| a.correspondences.len())
+                        .sum(),
+                    rejected_areas: points.rejected_areas.clone(),
+                });
                 Some(
                     points
                         .merged
@@ -392,6 +477,7 @@ impl Pipeline {
             matches: &result.matches,
             stats: &result.stats,
             correspondences,
+            points: points_info,
         };
         let json = serde_json::to_string_pretty(&out).map_err(|e| Internal(e.to_string()))? + "\n";
         tracing::info!(timings_ms = ?result.stats.timings_ms, "stage timings");

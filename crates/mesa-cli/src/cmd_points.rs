@@ -20,7 +20,8 @@ pub struct Args {
     /// `match_xfeat` default).
     #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
     pub min_cossim: f32,
-    /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …]} in image pixels.
+    /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in image pixels, "stats":
+    /// {"timings_ms": {"features", "matching", "total"}} (model loading excluded)}.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
@@ -30,6 +31,13 @@ pub struct Args {
 #[derive(Serialize)]
 struct PointsJson {
     correspondences: Vec<[f32; 5]>,
+    stats: PointsStats,
+}
+
+/// Wall times after loading (model loading excluded), ms.
+#[derive(Serialize)]
+struct PointsStats {
+    timings_ms: std::collections::BTreeMap<&'static str, f64>,
 }
 
 /// Runs `mesa points`.
@@ -37,14 +45,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let img0 = load_rgb(&args.image0)?;
     let img1 = load_rgb(&args.image1)?;
     let xfeat = args.net.load()?;
+    let started = std::time::Instant::now();
     let f0 = xfeat.detect_and_compute(&img0, args.top_k)?;
     let f1 = xfeat.detect_and_compute(&img1, args.top_k)?;
+    let features_ms = started.elapsed().as_secs_f64() * 1e3;
     let matches = mesa_xfeat::match_mnn(&f0, &f1, args.min_cossim)?;
+    let total_ms = started.elapsed().as_secs_f64() * 1e3;
     let json = PointsJson {
         correspondences: matches
             .iter()
             .map(|m| [m.x0, m.y0, m.x1, m.y1, m.score])
             .collect(),
+        stats: PointsStats {
+            timings_ms: [
+                ("features", features_ms),
+                ("matching", total_ms - features_ms),
+                ("total", total_ms),
+            ]
+            .into(),
+        },
     };
     write_json(&args.out, &json)?;
     tracing::info!(

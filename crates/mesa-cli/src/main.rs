@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 #[cfg(feature = "torch")]
 mod cmd_batch;
+mod cmd_crop;
 #[cfg(feature = "torch")]
 mod cmd_features;
 mod cmd_graph;
@@ -40,6 +41,12 @@ enum Command {
     Segment(cmd_segment::Args),
     /// Build the Area Graph of one image.
     Graph(cmd_graph::Args),
+    /// Cut every area match of a `mesa match` output into crop PNGs + manifest.json (for an
+    /// external point matcher).
+    Crop(cmd_crop::CropArgs),
+    /// Map an external matcher's crop-frame matches back to image frames (with a `mesa crop`
+    /// manifest), merged and de-duplicated.
+    Lift(cmd_crop::LiftArgs),
     /// Match the areas of two images (MESA), optionally with A2PM point matches.
     #[cfg(feature = "torch")]
     Match(Box<cmd_match::Args>),
@@ -71,6 +78,8 @@ fn main() -> ExitCode {
         Command::Masks(a) => cmd_masks::run(a),
         Command::Segment(a) => cmd_segment::run(a),
         Command::Graph(a) => cmd_graph::run(a),
+        Command::Crop(a) => cmd_crop::run_crop(a),
+        Command::Lift(a) => cmd_crop::run_lift(a),
         #[cfg(feature = "torch")]
         Command::Match(a) => cmd_match::run(*a),
         #[cfg(feature = "torch")]

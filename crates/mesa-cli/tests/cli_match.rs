@@ -297,3 +297,119 @@ fn ablation_switches_change_behaviour_in_the_expected_direction() {
     assert!(n(&with("self", &["--refine", "self"])) > 0);
     assert!(n(&with("csd", &["--dense-csd"])) > 0);
 }
+
+/// `--points --matcher torchscript:PATH` runs a TorchScript module inside every area crop (here
+/// a traced "brightest pixel" matcher) and maps its matches back into the area boxes; global
+/// collection adds whole-image matches when the areas cover too little; a bad module path
+/// exits 2 naming it.
+#[test]
+fn torchscript_matcher_plug_in_and_global_collection() {
+    if !weights_present() {
+        return;
+    }
+    let d = dir("torchscript");
+    let [a, b, ma, mb] = synthetic_pair(&d);
+    let module = d.join("brightest.pt");
+    mesa_xfeat::torchscript::save_brightest_pixel_matcher(&module, 640, 640).unwrap();
+    let arg = format!("torchscript:{}", module.display());
+    let v = match_json(
+        &d,
+        "ts",
+        (&a, &b),
+        (&ma, &mb),
+        &[
+            "--similarity",
+            "coverage",
+            "--points",
+            "--matcher",
+            &arg,
+            "--global-collect",
+            "0",
+        ],
+    );
+    let areas = v["matches"].as_array().unwrap();
+    let corr = v["correspondences"].as_array().unwrap();
+    assert!(!areas.is_empty(), "the synthetic pair has area matches");
+    // One match per area crop, minus duplicates merged by grid NMS.
+    assert!(
+        !corr.is_empty() && corr.len() <= areas.len(),
+        "{} vs {}",
+        corr.len(),
+        areas.len()
+    );
+    assert_eq!(v["points"]["global_matches"], 0);
+    // Every correspondence lies inside the (spread) crop region of some area match.
+    for c in corr {
+        let c: Vec<f64> = c
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let inside = areas.iter().any(|m| {
+            let b0: Vec<f64> = m["box0"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let b1: Vec<f64> = m["box1"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|x| x.as_f64().unwrap())
+                .collect();
+            let grow = |b: &[f64]| {
+                let s = (b[2] - b[0]).max(b[3] - b[1]) * 0.6 + 1.0;
+                let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
+                [cx - s, cy - s, cx + s, cy + s]
+            };
+            let (g0, g1) = (grow(&b0), grow(&b1));
+            c[0] >= g0[0]
+                && c[0] <= g0[2]
+                && c[1] >= g0[1]
+                && c[1] <= g0[3]
+                && c[2] >= g1[0]
+                && c[2] <= g1[2]
+                && c[3] >= g1[1]
+                && c[3] <= g1[3]
+        });
+        assert!(inside, "correspondence {c:?} outside every area crop");
+    }
+    // With global collection forced on (threshold 1.0), the whole-image crop adds its match.
+    let g = match_json(
+        &d,
+        "ts_global",
+        (&a, &b),
+        (&ma, &mb),
+        &[
+            "--similarity",
+            "coverage",
+            "--points",
+            "--matcher",
+            &arg,
+            "--global-collect",
+            "1",
+        ],
+    );
+    assert_eq!(g["points"]["global_matches"], 1);
+
+    let o = mesa()
+        .arg("match")
+        .args([&a, &b])
+        .args(["--masks0"])
+        .arg(&ma)
+        .arg("--masks1")
+        .arg(&mb)
+        .args([
+            "--points",
+            "--matcher",
+            "torchscript:/nonexistent/m.pt",
+            "--out",
+        ])
+        .arg(d.join("bad.json"))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/m.pt"));
+}

@@ -42,6 +42,15 @@ fn bench(c: &mut Criterion) {
         ),
         |b| b.iter(|| model.raw_similarity(&d0, &d1, (grid, grid)).unwrap()),
     );
+    g.bench_function(format!("correlation evidence alone, {batch} pairs"), |b| {
+        b.iter(|| {
+            mesa_similarity::evidence::correlation_evidence(
+                &d0,
+                &d1,
+                model.card.head.evidence_temperature,
+            )
+        })
+    });
     let (x, y) = (d0.get(0), d1.get(0));
     g.bench_function("coverage, 1 pair", |b| {
         b.iter(|| coverage_raw(&x, &y, grid, 0.8, 0))

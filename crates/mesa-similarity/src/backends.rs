@@ -492,6 +492,35 @@ impl<B: DenseBackbone> AreaSimilarity for DescriptorSimilarity<B> {
     }
 }
 
+/// Indices (into `pairs`, from `candidates`) that are among the `k` best by `score` for their
+/// image-0 area or for their image-1 area; ties by index. Sorted.
+fn top_k_per_area(
+    pairs: &[(AreaImageRef, AreaImageRef)],
+    candidates: &[usize],
+    score: &[f32],
+    k: usize,
+) -> std::collections::BTreeSet<usize> {
+    use std::collections::{BTreeMap, BTreeSet};
+    let mut by0: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    let mut by1: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+    for &i in candidates {
+        by0.entry(pairs[i].0.node).or_default().push(i);
+        by1.entry(pairs[i].1.node).or_default().push(i);
+    }
+    let mut top = BTreeSet::new();
+    for group in by0.values_mut().chain(by1.values_mut()) {
+        group.sort_by(|&x, &y| score[y].total_cmp(&score[x]).then(x.cmp(&y)));
+        top.extend(group.iter().take(k).copied());
+    }
+    top
+}
+
+/// Default [`LearnedSimilarity::head_top_k`].
+pub const DEFAULT_HEAD_TOP_K: usize = 2;
+
+/// Default [`LearnedSimilarity::gate_min_coverage`].
+pub const DEFAULT_GATE_MIN_COVERAGE: f32 = 0.3;
+
 /// The learned patch-activity similarity (paper §3.3).
 pub struct LearnedSimilarity<B: DenseBackbone> {
     features: AreaFeatures<B>,
@@ -504,6 +533,19 @@ pub struct LearnedSimilarity<B: DenseBackbone> {
     pub gate_min_matches: usize,
     /// Cosine threshold of the gate's patch matches.
     pub gate_min_cosine: f64,
+    /// Shared-map mode only: pairs whose calibrated coverage (the count-based coverage of the
+    /// gate's patch matches, mapped by `gate_calibration`) is below this score 0 without a head
+    /// forward (0 = off). A cheap cascade: the head only sees pairs coverage cannot rule out.
+    pub gate_min_coverage: f32,
+    /// Calibration of the gate's coverage (the card's shared-map coverage calibration).
+    pub gate_calibration: Calibration,
+    /// Shared-map mode only: of the pairs one `score` call passes through the gate, the head
+    /// scores only those among the `head_top_k` best by coverage for their image-0 area or for
+    /// their image-1 area; the rest keep their calibrated coverage as score (0 = head on all).
+    /// The matcher asks for whole rows and columns of the similarity matrix per call, so this is
+    /// "the head re-ranks each area's best coverage candidates".
+    pub head_top_k: usize,
+    head_pairs: usize,
 }
 
 impl<B: DenseBackbone> LearnedSimilarity<B> {
@@ -517,7 +559,12 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         mode: FeatureMode,
     ) -> Result<Self, SimilarityError> {
         let area = model.card.area;
-        let calibration = model.calibration_for(&calibration_key("learned", mode));
+        let calibration = model
+            .card
+            .matcher_calibration_for(&calibration_key("learned", mode));
+        let gate_calibration = model
+            .card
+            .matcher_calibration_for(&calibration_key("coverage", FeatureMode::SharedMap));
         Ok(Self {
             features: AreaFeatures::new(backbone, image0, image1, area, mode)?,
             model,
@@ -525,7 +572,16 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
             batch: 16,
             gate_min_matches: 1,
             gate_min_cosine: 0.8,
+            gate_min_coverage: DEFAULT_GATE_MIN_COVERAGE,
+            gate_calibration,
+            head_top_k: DEFAULT_HEAD_TOP_K,
+            head_pairs: 0,
         })
+    }
+
+    /// Pairs the head has scored so far (the gate's rejects excluded).
+    pub fn head_pairs(&self) -> usize {
+        self.head_pairs
     }
 
     /// Replaces the calibration.
@@ -541,22 +597,37 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
     ) -> Result<Vec<f32>, SimilarityError> {
         check_pairs(pairs)?;
         let mut out = vec![0f32; pairs.len()];
-        let kept: Vec<usize> = if self.features.mode() == FeatureMode::SharedMap
-            && self.gate_min_matches > 0
+        let mut kept: Vec<usize> = (0..pairs.len()).collect();
+        if self.features.mode() == FeatureMode::SharedMap
+            && (self.gate_min_matches > 0 || self.gate_min_coverage > 0.0 || self.head_top_k > 0)
         {
             let boxes: Vec<(BoxF, BoxF)> = pairs
                 .iter()
                 .map(|p| self.features.box_pair(p))
                 .collect::<Result<_, _>>()?;
             let pm = self.features.patch_matches(self.gate_min_cosine)?;
-            (0..pairs.len())
-                .filter(|&i| pm.count_between(&boxes[i].0, &boxes[i].1) >= self.gate_min_matches)
-                .collect()
-        } else {
-            (0..pairs.len()).collect()
-        };
+            let counts: Vec<usize> = boxes.iter().map(|(a, b)| pm.count_between(a, b)).collect();
+            let coverage_raw: Vec<f32> = boxes.iter().map(|(a, b)| pm.coverage(a, b).0).collect();
+            let coverage = self.gate_calibration.apply(&coverage_raw);
+            kept.retain(|&i| {
+                counts[i] >= self.gate_min_matches && coverage[i] >= self.gate_min_coverage
+            });
+            if self.head_top_k > 0 {
+                let top = top_k_per_area(pairs, &kept, &coverage, self.head_top_k);
+                // Pairs through the gate but outside every top-k keep their calibrated
+                // coverage, expressed on the learned calibration's raw scale.
+                for &i in &kept {
+                    if !top.contains(&i) {
+                        out[i] = self.calibration.inverse(coverage[i]).unwrap_or(0.0);
+                    }
+                }
+                kept = top.into_iter().collect();
+            }
+        }
         let pairs_kept: Vec<(AreaImageRef, AreaImageRef)> =
             kept.iter().map(|&i| pairs[i]).collect();
+        self.head_pairs += pairs_kept.len();
+        tracing::debug!(pairs = pairs.len(), head = pairs_kept.len(), "learned gate");
         self.features.ensure(&all_refs(&pairs_kept))?;
         let g = self.features.area_config().grid() as i64;
         let mut scored = Vec::with_capacity(pairs_kept.len());

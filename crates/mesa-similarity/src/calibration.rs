@@ -63,9 +63,62 @@ fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
+impl Calibration {
+    /// The raw score that maps to `value` (in (0, 1)), for the fixed monotone maps; `None` for
+    /// [`Calibration::MinMax`] (it depends on the batch) and for values the map cannot reach.
+    pub fn inverse(&self, value: f32) -> Option<f32> {
+        if !value.is_finite() {
+            return None;
+        }
+        match *self {
+            Calibration::Identity => Some(value.clamp(0.0, 1.0)),
+            Calibration::Logistic { a, b } if a != 0.0 && value > 0.0 && value < 1.0 => {
+                Some(((value / (1.0 - value)).ln() - b) / a)
+            }
+            Calibration::AnchoredLogistic { a, b } if a != 0.0 => {
+                if value <= 0.0 {
+                    return Some(0.0);
+                }
+                let p0 = sigmoid(b);
+                let p = value * (1.0 - p0) + p0;
+                (p < 1.0).then(|| ((p / (1.0 - p)).ln() - b) / a)
+            }
+            _ => None,
+        }
+    }
+}
+
 /// [`fit_logistic`], returned as [`Calibration::AnchoredLogistic`] (raw 0 → 0).
 pub fn fit_anchored_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration> {
-    match fit_logistic(raw, labels)? {
+    anchored(fit_logistic(raw, labels)?)
+}
+
+/// Overlap below which a pair is a clear non-match in [`fit_anchored_overlap`].
+pub const OVERLAP_NON_MATCH: f32 = 0.05;
+/// Overlap above which a pair is a clear match in [`fit_anchored_overlap`].
+pub const OVERLAP_MATCH: f32 = 0.3;
+
+/// Soft target of a pair with ground-truth `overlap`: 0 up to [`OVERLAP_NON_MATCH`], 1 from
+/// [`OVERLAP_MATCH`], linear in between.
+pub fn overlap_target(overlap: f32) -> f32 {
+    ((overlap - OVERLAP_NON_MATCH) / (OVERLAP_MATCH - OVERLAP_NON_MATCH)).clamp(0.0, 1.0)
+}
+
+/// Fits an [`Calibration::AnchoredLogistic`] to **all** pairs with soft targets
+/// [`overlap_target`] (class-balanced cross-entropy): partial overlaps pull the slope down, so
+/// the calibrated score grades partial matches instead of snapping every weak-but-nonzero raw
+/// score to 1, which a fit to the clear cases alone does when they separate perfectly. The
+/// matcher's MRF unary `|x − S|` and its energy thresholds need that grading.
+pub fn fit_anchored_overlap(raw: &[f32], overlap: &[f32]) -> Option<Calibration> {
+    if raw.len() != overlap.len() {
+        return None;
+    }
+    let y: Vec<f64> = overlap.iter().map(|&o| overlap_target(o) as f64).collect();
+    anchored(fit_logistic_soft(raw, &y)?)
+}
+
+fn anchored(c: Calibration) -> Option<Calibration> {
+    match c {
         Calibration::Logistic { a, b } => Some(Calibration::AnchoredLogistic { a, b }),
         other => Some(other),
     }
@@ -76,9 +129,26 @@ pub fn fit_anchored_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration
 ///
 /// The ridge term (`1e-4·a²`) keeps `a` finite when the classes are perfectly separable.
 pub fn fit_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration> {
-    let n_pos = labels.iter().filter(|&&l| l).count();
-    let n_neg = labels.len() - n_pos;
-    if n_pos == 0 || n_neg == 0 || raw.len() != labels.len() {
+    if raw.len() != labels.len() {
+        return None;
+    }
+    let y: Vec<f64> = labels.iter().map(|&l| if l { 1.0 } else { 0.0 }).collect();
+    fit_logistic_soft(raw, &y)
+}
+
+/// [`fit_logistic`] with soft targets `y ∈ [0, 1]` (cross-entropy). Class balance: pairs with
+/// `y ≥ 0.5` and pairs with `y < 0.5` weigh half each. `None` when either group is empty or a
+/// value is not finite.
+pub fn fit_logistic_soft(raw: &[f32], y: &[f64]) -> Option<Calibration> {
+    if raw.len() != y.len()
+        || raw.iter().any(|s| !s.is_finite())
+        || y.iter().any(|v| !v.is_finite())
+    {
+        return None;
+    }
+    let n_pos = y.iter().filter(|&&v| v >= 0.5).count();
+    let n_neg = y.len() - n_pos;
+    if n_pos == 0 || n_neg == 0 {
         return None;
     }
     // Standardise s for conditioning, fit in the standardised space, then map back.
@@ -92,13 +162,12 @@ pub fn fit_logistic(raw: &[f32], labels: &[bool]) -> Option<Calibration> {
     let (mut a, mut b) = (1.0f64, 0.0f64);
     for _ in 0..100 {
         let (mut ga, mut gb, mut haa, mut hab, mut hbb) = (lambda * a, 0.0, lambda, 0.0, 0.0);
-        for (&s, &l) in raw.iter().zip(labels) {
+        for (&s, &t) in raw.iter().zip(y) {
             let z = (s as f64 - mean) / sd;
             let p = 1.0 / (1.0 + (-(a * z + b)).exp());
-            let w = if l { w_pos } else { w_neg };
-            let y = if l { 1.0 } else { 0.0 };
-            ga += w * (p - y) * z;
-            gb += w * (p - y);
+            let w = if t >= 0.5 { w_pos } else { w_neg };
+            ga += w * (p - t) * z;
+            gb += w * (p - t);
             let h = w * p * (1.0 - p);
             haa += h * z * z;
             hab += h * z;
@@ -207,5 +276,65 @@ mod tests {
         assert!((out[2] - want).abs() < 1e-6);
         let fitted = fit_anchored_logistic(&[0.0, 0.01, 0.3, 0.4], &[false, false, true, true]);
         assert!(matches!(fitted, Some(Calibration::AnchoredLogistic { .. })));
+    }
+
+    #[test]
+    fn overlap_fit_grades_partial_overlaps_where_the_clear_case_fit_snaps() {
+        // Raw score grows with overlap; clear cases separate perfectly, partial ones lie between.
+        let mut raw = vec![];
+        let mut overlap = vec![];
+        for i in 0..300 {
+            let o = i as f32 / 300.0;
+            overlap.push(o);
+            raw.push(0.1 * o + 0.002 * ((i * 7919) % 13) as f32 / 13.0);
+        }
+        let (s, l): (Vec<f32>, Vec<bool>) = raw
+            .iter()
+            .zip(&overlap)
+            .filter(|(_, &o)| !(OVERLAP_NON_MATCH..=OVERLAP_MATCH).contains(&o))
+            .map(|(&s, &o)| (s, o > OVERLAP_MATCH))
+            .unzip();
+        let hard = fit_anchored_logistic(&s, &l).unwrap();
+        let soft = fit_anchored_overlap(&raw, &overlap).unwrap();
+        let (
+            Calibration::AnchoredLogistic { a: a_hard, .. },
+            Calibration::AnchoredLogistic { a: a_soft, .. },
+        ) = (hard, soft)
+        else {
+            panic!("not anchored")
+        };
+        assert!(
+            a_soft > 0.0 && a_soft < a_hard,
+            "soft {a_soft} hard {a_hard}"
+        );
+        // A pair at overlap 0.15 (raw ≈ 0.015) is graded, not snapped to 0 or 1.
+        let mid = soft.apply(&[0.0151])[0];
+        assert!(mid > 0.15 && mid < 0.85, "mid {mid}");
+        let ends = soft.apply(&[0.0, 0.1]);
+        assert_eq!(ends[0], 0.0);
+        assert!(ends[1] > 0.85, "{ends:?}");
+        assert!(fit_anchored_overlap(&raw, &overlap[1..]).is_none());
+        assert!(fit_anchored_overlap(&[f32::NAN, 0.1], &[0.0, 1.0]).is_none());
+    }
+
+    #[test]
+    fn inverse_round_trips_the_fixed_maps() {
+        for cal in [
+            Calibration::Identity,
+            Calibration::Logistic { a: 12.0, b: -3.0 },
+            Calibration::AnchoredLogistic { a: 25.0, b: -2.0 },
+        ] {
+            for v in [0.01f32, 0.2, 0.5, 0.9] {
+                let raw = cal.inverse(v).unwrap();
+                let back = cal.apply(&[raw])[0];
+                assert!((back - v).abs() < 1e-4, "{cal:?}: {v} -> {raw} -> {back}");
+            }
+        }
+        assert_eq!(
+            Calibration::AnchoredLogistic { a: 25.0, b: -2.0 }.inverse(0.0),
+            Some(0.0)
+        );
+        assert_eq!(Calibration::MinMax.inverse(0.5), None);
+        assert_eq!(Calibration::Identity.inverse(f32::NAN), None);
     }
 }

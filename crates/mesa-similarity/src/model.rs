@@ -36,6 +36,12 @@ pub struct ModelCard {
     pub coverage: CoverageConfig,
     /// Calibration per backend (`learned`, `coverage`, `descriptor`), fitted on validation pairs.
     pub calibration: BTreeMap<String, Calibration>,
+    /// Calibrations chosen for the area matcher, which override [`ModelCard::calibration`]
+    /// there (see [`ModelCard::matcher_calibration_for`]). The pair-classification fit is too
+    /// steep for the matcher: its queries include nested areas of very different scale, which the
+    /// validation pairs lack. Refitting (`train_similarity --eval-only`) leaves these untouched.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub matcher_calibration: BTreeMap<String, MatcherCalibration>,
     /// Backend that scored best on the held-out evaluation (the `mesa match` default).
     pub best_backend: String,
     /// Feature mode the head was trained for (its area descriptors come from per-area passes or
@@ -53,7 +59,26 @@ pub struct ModelCard {
     pub evaluation: serde_json::Value,
 }
 
+/// A calibration chosen at the level of the area matcher, with how it was chosen.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct MatcherCalibration {
+    /// The map.
+    pub calibration: Calibration,
+    /// How it was chosen (data, sweep, figures).
+    pub tuned_on: String,
+}
+
 impl ModelCard {
+    /// The calibration the area matcher uses for `key` ([`crate::backends::calibration_key`]):
+    /// the matcher-tuned one when present, else the fitted one, else identity.
+    pub fn matcher_calibration_for(&self, key: &str) -> Calibration {
+        self.matcher_calibration
+            .get(key)
+            .map(|m| m.calibration)
+            .or_else(|| self.calibration.get(key).copied())
+            .unwrap_or(Calibration::Identity)
+    }
+
     /// Reads `dir/card.json`.
     pub fn load(dir: &Path) -> Result<Self, SimilarityError> {
         let path = dir.join(CARD_FILE);
@@ -188,6 +213,7 @@ pub fn blank_card(backbone: &str, area: AreaImageConfig, head: HeadConfig) -> Mo
         head,
         coverage: CoverageConfig::default(),
         calibration: BTreeMap::new(),
+        matcher_calibration: BTreeMap::new(),
         best_backend: "coverage".into(),
         feature_mode: crate::backends::FeatureMode::PerArea,
         best_feature_mode: crate::backends::FeatureMode::PerArea,

@@ -438,3 +438,103 @@ fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
         c[1]
     );
 }
+
+/// The learned cascade (shared map): with `head_top_k = 1` the head scores exactly each row's
+/// and each column's best pair by coverage; every other pair keeps its calibrated coverage.
+#[test]
+fn learned_cascade_scores_only_each_areas_best_coverage_candidates_with_the_head() {
+    tch::manual_seed(5);
+    let card = mesa_similarity::model::blank_card(
+        "random-projection",
+        AreaImageConfig {
+            area_px: 64,
+            spread: 1.0,
+        },
+        mesa_similarity::HeadConfig {
+            d_model: 16,
+            n_heads: 2,
+            ..Default::default()
+        },
+    );
+    let model = Arc::new(LearnedModel::new(card, Device::Cpu));
+    let img = texture(21, 192, 128);
+    let bb = RandomProjectionBackbone::new(3, 64);
+    let rows = [
+        BoxF::new(0.0, 0.0, 80.0, 80.0),
+        BoxF::new(60.0, 40.0, 150.0, 110.0),
+    ];
+    let cols = [
+        BoxF::new(0.0, 0.0, 80.0, 80.0),
+        BoxF::new(60.0, 40.0, 150.0, 110.0),
+        BoxF::new(20.0, 20.0, 120.0, 100.0),
+    ];
+    let mut refs = Vec::new();
+    for (i, r) in rows.iter().enumerate() {
+        for (j, c) in cols.iter().enumerate() {
+            let (mut a, mut b) = pair_refs(*r, *c, 0);
+            a.node = i;
+            b.node = j;
+            refs.push((a, b));
+        }
+    }
+    let learned = |k: usize| {
+        let mut s =
+            LearnedSimilarity::new(&bb, Arc::clone(&model), &img, &img, FeatureMode::SharedMap)
+                .unwrap();
+        s.gate_min_coverage = 0.0;
+        s.head_top_k = k;
+        let raw = s.raw_scores(&refs).unwrap();
+        (raw, s.head_pairs())
+    };
+    let (full, head_full) = learned(0);
+    let (casc, head_casc) = learned(1);
+    let mut cov = CoverageSimilarity::new(
+        &bb,
+        &img,
+        &img,
+        model.card.area,
+        FeatureMode::SharedMap,
+        CoverageConfig {
+            min_cosine: 0.8,
+            ..CoverageConfig::default()
+        },
+    )
+    .unwrap();
+    let cov = cov.raw_scores(&refs).unwrap();
+    assert!(
+        cov.iter().all(|&c| c > 0.0),
+        "every pair passes the gate: {cov:?}"
+    );
+    assert_eq!(head_full, refs.len());
+    // The best pair of every row and of every column, by coverage.
+    let mut top = std::collections::BTreeSet::new();
+    let best = |idx: Vec<usize>| {
+        *idx.iter()
+            .max_by(|&&x, &&y| cov[x].total_cmp(&cov[y]).then(y.cmp(&x)))
+            .unwrap()
+    };
+    for i in 0..rows.len() {
+        top.insert(best((0..cols.len()).map(|j| i * cols.len() + j).collect()));
+    }
+    for j in 0..cols.len() {
+        top.insert(best((0..rows.len()).map(|i| i * cols.len() + j).collect()));
+    }
+    assert!(
+        top.len() < refs.len(),
+        "the test must leave some pairs to coverage"
+    );
+    assert_eq!(head_casc, top.len());
+    for i in 0..refs.len() {
+        if top.contains(&i) {
+            assert_eq!(casc[i], full[i], "pair {i}: head score expected");
+        } else {
+            // Identity calibrations (blank card): the coverage score itself.
+            assert!(
+                (casc[i] - cov[i]).abs() < 1e-6,
+                "pair {i}: {} vs coverage {}",
+                casc[i],
+                cov[i]
+            );
+        }
+    }
+}

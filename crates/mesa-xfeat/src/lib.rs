@@ -19,6 +19,7 @@
 pub mod error;
 pub mod model;
 pub mod synthetic;
+pub mod torchscript;
 pub mod weights;
 
 use std::path::Path;
@@ -30,6 +31,7 @@ pub use error::XFeatError;
 pub use model::{keypoint_heatmap, BatchNormMode, XFeatModel, XFeatOutput};
 /// The `tch` crate this one is built on (for `Device`, `Tensor`).
 pub use tch;
+pub use torchscript::TorchScriptMatcher;
 pub use weights::{resolve_weights_path, WEIGHTS_DIR_ENV, WEIGHTS_FILE};
 
 /// The package's default number of keypoints (`XFeat(top_k=4096)`).

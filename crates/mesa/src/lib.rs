@@ -17,7 +17,7 @@ use mesa_core::{Affine2, AreaSimilarity, BoxF, CoreError, Masks, PointMatcher, R
 use mesa_energy::{GraphMatcher, MatcherConfig};
 use serde::{Deserialize, Serialize};
 
-pub use mesa_a2pm::{A2pmConfig, PointMatches};
+pub use mesa_a2pm::{A2pmConfig, PointMatches, GLOBAL_COLLECT_BELOW};
 pub use mesa_energy::{AreaMatch, Directions, MatchStats};
 
 /// Errors of the pipeline, by stage.

@@ -18,14 +18,14 @@ use mesa_similarity::backends::{
     calibration_key, coverage_raw, descriptor_raw, shared_map_descriptors, CoverageConfig,
     CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedSimilarity,
 };
-use mesa_similarity::calibration::{fit_anchored_logistic, Calibration};
+use mesa_similarity::calibration::{fit_anchored_overlap, Calibration};
 use mesa_similarity::data::{
     homography_pair, list_photos, load_rgb, resize_rgb, sample_training_pair, AreaPairSample,
     GeometricPair,
 };
 use mesa_similarity::eval::{
-    area_refs, calibration_set, figures, load_homography_pair, load_rgbd_pair, sample_triplets,
-    BackendFigures, EvalPair, GRAPH_SIZE,
+    area_refs, figures, load_homography_pair, load_rgbd_pair, sample_triplets, BackendFigures,
+    EvalPair, GRAPH_SIZE,
 };
 use mesa_similarity::head::HeadConfig;
 use mesa_similarity::metrics::{ranking_accuracy, roc_auc};
@@ -867,8 +867,7 @@ fn main() -> Result<()> {
     }
     let mut model = Arc::try_unwrap(model).map_err(|_| anyhow::anyhow!("model still shared"))?;
     for (name, raw, overlap) in &fits {
-        let (s, l) = calibration_set(raw, overlap);
-        let cal = fit_anchored_logistic(&s, &l).unwrap_or(Calibration::Identity);
+        let cal = fit_anchored_overlap(raw, overlap).unwrap_or(Calibration::Identity);
         model.card.calibration.insert(name.clone(), cal);
         let c = cal.apply(raw);
         let (auc, rank) = pair_metrics(raw, overlap);

@@ -1,0 +1,335 @@
+//! Geometric area filter (design §8, in the spirit of SGAM's geometry area matching): one
+//! fundamental matrix is fitted by RANSAC to the matches of all areas together; an area whose
+//! matches mostly disagree with it (inlier share below `min_inlier_share`) is a wrong area match
+//! and all its point matches are dropped. Needs no intrinsics, so it works on any image pair; on
+//! a planar scene every area is consistent with the fitted F and nothing is dropped.
+
+use mesa_core::Correspondence;
+use serde::{Deserialize, Serialize};
+
+/// A 3×3 matrix, row-major rows.
+pub type Mat3 = [[f64; 3]; 3];
+
+/// Settings of the geometric area filter.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GeometricFilterConfig {
+    /// Inlier threshold on the Sampson distance, image pixels.
+    pub threshold_px: f64,
+    /// An area is kept when at least this share of its matches are inliers of the common F.
+    pub min_inlier_share: f64,
+    /// RANSAC iterations (8-point samples).
+    pub iterations: usize,
+    /// Fewer matches than this in total: no filtering (F cannot be trusted).
+    pub min_total_matches: usize,
+    /// Seed of the deterministic sampler.
+    pub seed: u64,
+}
+
+impl Default for GeometricFilterConfig {
+    fn default() -> Self {
+        Self {
+            threshold_px: 2.0,
+            min_inlier_share: 0.3,
+            iterations: 1000,
+            min_total_matches: 32,
+            seed: 0,
+        }
+    }
+}
+
+/// Normalised 8-point fundamental matrix (Hartley) of ≥ 8 correspondences, rank 2 enforced:
+/// `[x1, y1, 1] · F · [x0, y0, 1]ᵀ = 0`. `None` for fewer than 8 points or a degenerate set.
+pub fn fundamental_8pt(matches: &[Correspondence]) -> Option<Mat3> {
+    if matches.len() < 8 {
+        return None;
+    }
+    let (t0, t1) = (hartley(matches, 0)?, hartley(matches, 1)?);
+    let n = matches.len().max(9);
+    let a = faer::Mat::<f64>::from_fn(n, 9, |r, c| {
+        let Some(m) = matches.get(r) else {
+            return 0.0;
+        };
+        let p0 = apply(&t0, m.x0 as f64, m.y0 as f64);
+        let p1 = apply(&t1, m.x1 as f64, m.y1 as f64);
+        p1[c / 3] * p0[c % 3]
+    });
+    let svd = a.svd().ok()?;
+    let v = svd.V();
+    let f: Mat3 = std::array::from_fn(|r| std::array::from_fn(|c| v[(r * 3 + c, 8)]));
+    if f.iter().flatten().any(|x| !x.is_finite()) {
+        return None;
+    }
+    // Rank 2: zero the smallest singular value.
+    let fm = faer::Mat::<f64>::from_fn(3, 3, |r, c| f[r][c]);
+    let s = fm.svd().ok()?;
+    let (u, sv, vv) = (s.U(), s.S().column_vector(), s.V());
+    let f2: Mat3 = std::array::from_fn(|r| {
+        std::array::from_fn(|c| (0..2).map(|k| u[(r, k)] * sv[k] * vv[(c, k)]).sum())
+    });
+    // Undo the normalisation: F = T1ᵀ F' T0.
+    let f = mul(&mul(&transpose(&t1), &f2), &t0);
+    let norm = f.iter().flatten().map(|x| x * x).sum::<f64>().sqrt();
+    (norm > 0.0 && norm.is_finite()).then(|| f.map(|row| row.map(|x| x / norm)))
+}
+
+/// Sampson distance (pixels) of a correspondence to `f`.
+pub fn sampson_px(f: &Mat3, m: &Correspondence) -> f64 {
+    let p0 = [m.x0 as f64, m.y0 as f64, 1.0];
+    let p1 = [m.x1 as f64, m.y1 as f64, 1.0];
+    let fp0: [f64; 3] = std::array::from_fn(|r| (0..3).map(|c| f[r][c] * p0[c]).sum());
+    let ftp1: [f64; 3] = std::array::from_fn(|c| (0..3).map(|r| f[r][c] * p1[r]).sum());
+    let e: f64 = (0..3).map(|k| p1[k] * fp0[k]).sum();
+    let d = fp0[0] * fp0[0] + fp0[1] * fp0[1] + ftp1[0] * ftp1[0] + ftp1[1] * ftp1[1];
+    if d > 0.0 {
+        (e * e / d).sqrt()
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// RANSAC fundamental matrix: the 8-point sample with the most inliers (Sampson distance below
+/// `threshold_px`), refitted on its inliers. Returns F and the inlier flags; `None` when no
+/// sample gives an F.
+pub fn ransac_fundamental(
+    matches: &[Correspondence],
+    threshold_px: f64,
+    iterations: usize,
+    seed: u64,
+) -> Option<(Mat3, Vec<bool>)> {
+    if matches.len() < 8 {
+        return None;
+    }
+    let mut rng = SplitMix64(seed ^ 0x9e37_79b9_7f4a_7c15);
+    let inliers_of = |f: &Mat3| -> Vec<bool> {
+        matches
+            .iter()
+            .map(|m| sampson_px(f, m) < threshold_px)
+            .collect()
+    };
+    let mut best: Option<(usize, Mat3)> = None;
+    let mut sample = Vec::with_capacity(8);
+    for _ in 0..iterations.max(1) {
+        sample.clear();
+        let mut picked = [usize::MAX; 8];
+        let mut k = 0;
+        while k < 8 {
+            let i = (rng.next() % matches.len() as u64) as usize;
+            if !picked[..k].contains(&i) {
+                picked[k] = i;
+                sample.push(matches[i]);
+                k += 1;
+            }
+        }
+        let Some(f) = fundamental_8pt(&sample) else {
+            continue;
+        };
+        let count = inliers_of(&f).iter().filter(|&&b| b).count();
+        if best.as_ref().is_none_or(|(c, _)| count > *c) {
+            best = Some((count, f));
+        }
+    }
+    let (_, f) = best?;
+    let inl = inliers_of(&f);
+    let inlier_set: Vec<Correspondence> = matches
+        .iter()
+        .zip(&inl)
+        .filter(|(_, &b)| b)
+        .map(|(m, _)| *m)
+        .collect();
+    // Refit on the inliers; keep the refit only when it does not lose support.
+    if let Some(refit) = fundamental_8pt(&inlier_set) {
+        let inl2 = inliers_of(&refit);
+        if inl2.iter().filter(|&&b| b).count() >= inlier_set.len() {
+            return Some((refit, inl2));
+        }
+    }
+    Some((f, inl))
+}
+
+/// Keep flags per area: `areas[i]` holds area i's matches, `extra` further matches (global
+/// collection) that support the fit but are not judged. `None` when there are too few matches to
+/// judge (every area kept).
+pub fn consistent_areas(
+    areas: &[&[Correspondence]],
+    extra: &[Correspondence],
+    config: &GeometricFilterConfig,
+) -> Option<Vec<bool>> {
+    let all: Vec<Correspondence> = areas
+        .iter()
+        .flat_map(|a| a.iter().copied())
+        .chain(extra.iter().copied())
+        .collect();
+    if all.len() < config.min_total_matches.max(8) {
+        return None;
+    }
+    let (f, _) = ransac_fundamental(&all, config.threshold_px, config.iterations, config.seed)?;
+    Some(
+        areas
+            .iter()
+            .map(|a| {
+                if a.is_empty() {
+                    return true;
+                }
+                let inl = a
+                    .iter()
+                    .filter(|m| sampson_px(&f, m) < config.threshold_px)
+                    .count();
+                inl as f64 >= config.min_inlier_share * a.len() as f64
+            })
+            .collect(),
+    )
+}
+
+/// Hartley normalisation of side `s`: centroid to the origin, mean distance √2.
+fn hartley(matches: &[Correspondence], s: usize) -> Option<Mat3> {
+    let pt = |m: &Correspondence| {
+        if s == 0 {
+            (m.x0 as f64, m.y0 as f64)
+        } else {
+            (m.x1 as f64, m.y1 as f64)
+        }
+    };
+    let n = matches.len() as f64;
+    let (mx, my) = matches
+        .iter()
+        .map(pt)
+        .fold((0.0, 0.0), |(a, b), (x, y)| (a + x / n, b + y / n));
+    let d = matches
+        .iter()
+        .map(pt)
+        .map(|(x, y)| ((x - mx).powi(2) + (y - my).powi(2)).sqrt())
+        .sum::<f64>()
+        / n;
+    if !d.is_finite() || d <= 1e-12 {
+        return None;
+    }
+    let k = std::f64::consts::SQRT_2 / d;
+    Some([[k, 0.0, -k * mx], [0.0, k, -k * my], [0.0, 0.0, 1.0]])
+}
+
+fn apply(t: &Mat3, x: f64, y: f64) -> [f64; 3] {
+    std::array::from_fn(|r| t[r][0] * x + t[r][1] * y + t[r][2])
+}
+
+fn mul(a: &Mat3, b: &Mat3) -> Mat3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| (0..3).map(|k| a[r][k] * b[k][c]).sum()))
+}
+
+fn transpose(a: &Mat3) -> Mat3 {
+    std::array::from_fn(|r| std::array::from_fn(|c| a[c][r]))
+}
+
+/// A tiny deterministic generator (SplitMix64) for RANSAC samples.
+struct SplitMix64(u64);
+
+impl SplitMix64 {
+    fn next(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mesa_eval::synthetic::{two_view_set, TwoViewParams};
+
+    fn analytic_f(set: &mesa_eval::synthetic::TwoViewSet) -> Mat3 {
+        // F = K1⁻ᵀ [t]× R K0⁻¹.
+        let e = set.cam1_from_cam0.essential();
+        let k0i = set.k0.matrix().inverse().unwrap();
+        let k1i = set.k1.matrix().inverse().unwrap();
+        let f = k1i.transpose().mul(&e).mul(&k0i);
+        let n = f.frobenius();
+        f.0.map(|r| r.map(|x| x / n))
+    }
+
+    #[test]
+    fn eight_point_recovers_the_analytic_fundamental_matrix() {
+        let set = two_view_set(3, &TwoViewParams::default());
+        let f = fundamental_8pt(&set.matches).unwrap();
+        let g = analytic_f(&set);
+        // Equal up to sign.
+        let sign = if (0..9)
+            .map(|i| f[i / 3][i % 3] * g[i / 3][i % 3])
+            .sum::<f64>()
+            < 0.0
+        {
+            -1.0
+        } else {
+            1.0
+        };
+        let diff: f64 = (0..9)
+            .map(|i| (f[i / 3][i % 3] - sign * g[i / 3][i % 3]).abs())
+            .fold(0.0, f64::max);
+        assert!(diff < 1e-4, "max |F − F_gt| = {diff}");
+        // Exact points have (near) zero Sampson distance.
+        let worst = set
+            .matches
+            .iter()
+            .map(|m| sampson_px(&f, m))
+            .fold(0.0, f64::max);
+        assert!(worst < 1e-2, "worst Sampson {worst}");
+        assert!(fundamental_8pt(&set.matches[..7]).is_none());
+    }
+
+    #[test]
+    fn ransac_separates_outliers() {
+        let p = TwoViewParams {
+            num_matches: 300,
+            outlier_ratio: 0.4,
+            noise_px: 0.5,
+            ..TwoViewParams::default()
+        };
+        let set = two_view_set(8, &p);
+        let (_, inl) = ransac_fundamental(&set.matches, 2.0, 1000, 1).unwrap();
+        let agree = inl
+            .iter()
+            .zip(&set.is_inlier)
+            .filter(|(a, b)| a == b)
+            .count();
+        assert!(
+            agree as f64 > 0.95 * set.matches.len() as f64,
+            "{agree}/{}",
+            set.matches.len()
+        );
+        // Deterministic for a seed.
+        let again = ransac_fundamental(&set.matches, 2.0, 1000, 1).unwrap().1;
+        assert_eq!(inl, again);
+    }
+
+    #[test]
+    fn a_wrong_area_is_rejected_and_the_consistent_ones_kept() {
+        let p = TwoViewParams {
+            num_matches: 240,
+            noise_px: 0.5,
+            ..TwoViewParams::default()
+        };
+        let set = two_view_set(5, &p);
+        // Three true areas of 80 matches each, one wrong area: image-1 points of another area
+        // shifted by 150 px (a consistent 2-D motion, but the wrong place).
+        let good: Vec<&[Correspondence]> = set.matches.chunks(80).collect();
+        let wrong: Vec<Correspondence> = set.matches[..60]
+            .iter()
+            .map(|m| Correspondence {
+                x1: m.x1 + 150.0,
+                y1: m.y1 - 40.0,
+                ..*m
+            })
+            .collect();
+        let mut areas = good.clone();
+        areas.insert(1, &wrong);
+        let keep = consistent_areas(&areas, &[], &GeometricFilterConfig::default()).unwrap();
+        assert_eq!(keep, vec![true, false, true, true]);
+        // Too few matches: no judgement.
+        assert!(consistent_areas(
+            &[&set.matches[..10]],
+            &[],
+            &GeometricFilterConfig::default()
+        )
+        .is_none());
+    }
+}

@@ -1,0 +1,420 @@
+//! `mesa crop` and `mesa lift`: A2PM for external point matchers (design §8).
+//!
+//! `mesa crop MATCHES.json --out-dir DIR` cuts every area match of a `mesa match` output into two
+//! crop PNGs and writes `DIR/manifest.json` with each crop's region and `image_from_crop`
+//! transform. An external matcher (LoFTR, DKM, … in Python) matches each crop pair; `mesa lift
+//! DIR/manifest.json --matches FILE --out corr.json` maps its crop-frame matches back to image
+//! frames, merges all areas and removes duplicates (grid NMS).
+//!
+//! Crop-frame matches file (either form), coordinates in **pixel-centre** convention of each crop
+//! (the centre of the top-left pixel is (0, 0), as OpenCV / LoFTR / DKM report them):
+//! * JSON: `{"areas": [{"index": 0, "correspondences": [[x0, y0, x1, y1(, score)], …]}, …]}`;
+//! * text: one match per line, `index x0 y0 x1 y1 [score]`, `#` starts a comment.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use mesa_a2pm::{cut_crop, grid_nms, plan_crop, AreaCrop, CropConfig, CropMode};
+use mesa_core::{BoxF, Correspondence, RgbImage, Size};
+use mesa_masks::viz;
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+
+/// Format tag of the manifest.
+pub const MANIFEST_FORMAT: &str = "mesa-crops/1";
+
+/// Arguments of `mesa crop`.
+#[derive(clap::Args, Debug)]
+pub struct CropArgs {
+    /// Area matches JSON written by `mesa match` (design §9).
+    pub matches: PathBuf,
+    /// Image 0 (default: the `image0.path` recorded in the matches file).
+    #[arg(long)]
+    pub image0: Option<PathBuf>,
+    /// Image 1 (default: the `image1.path` recorded in the matches file).
+    #[arg(long)]
+    pub image1: Option<PathBuf>,
+    /// Output folder (crops + manifest.json).
+    #[arg(long)]
+    pub out_dir: PathBuf,
+    /// Crop size `WxH` (the point matcher's input size).
+    #[arg(long, default_value = "640x640")]
+    pub crop_size: String,
+    /// `arpm` (matcher aspect, the paper's) or `oar` (original aspect).
+    #[arg(long, default_value = "arpm")]
+    pub mode: String,
+    /// Spread ratio about the box centre.
+    #[arg(long, default_value_t = 1.2)]
+    pub spread: f32,
+}
+
+/// Arguments of `mesa lift`.
+#[derive(clap::Args, Debug)]
+pub struct LiftArgs {
+    /// The manifest written by `mesa crop`.
+    pub manifest: PathBuf,
+    /// Crop-frame matches (JSON or text, see `mesa crop --help` / docs/a2pm.md).
+    #[arg(long)]
+    pub matches: PathBuf,
+    /// Output JSON `{"correspondences": [[x0, y0, x1, y1, score], …]}` in image frames.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Grid-NMS cell (image-0 pixels) removing duplicates of overlapping crops; 0 = off.
+    #[arg(long, default_value_t = 2.0)]
+    pub nms_cell: f32,
+}
+
+/// One image's record in the manifest.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ManifestImage {
+    /// Path of the original image.
+    pub path: String,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+}
+
+/// One crop of one area.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ManifestCrop {
+    /// Crop PNG, relative to the manifest's folder.
+    pub file: String,
+    /// The crop plan: region in the image frame, crop size, both transforms.
+    #[serde(flatten)]
+    pub crop: AreaCrop,
+}
+
+/// One area match and its two crops.
+#[derive(Debug, Serialize, Deserialize)]
+pub struct ManifestArea {
+    /// Index of the area match in the matches file (the `index` of lifted matches).
+    pub index: usize,
+    /// Area box in image 0 (image frame).
+    pub box0: [f32; 4],
+    /// Area box in image 1 (image frame).
+    pub box1: [f32; 4],
+    /// Crop of image 0.
+    pub crop0: ManifestCrop,
+    /// Crop of image 1.
+    pub crop1: ManifestCrop,
+}
+
+/// The manifest (`manifest.json`).
+#[derive(Debug, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Always [`MANIFEST_FORMAT`].
+    pub format: String,
+    /// Image 0.
+    pub image0: ManifestImage,
+    /// Image 1.
+    pub image1: ManifestImage,
+    /// Crop settings used.
+    pub crop: CropConfig,
+    /// The areas.
+    pub areas: Vec<ManifestArea>,
+}
+
+fn parse_size(s: &str) -> anyhow::Result<Size> {
+    let (w, h) = s
+        .split_once(['x', 'X'])
+        .with_context(|| format!("--crop-size {s}: expected WxH, e.g. 640x640"))?;
+    let (w, h): (u32, u32) = (
+        w.trim()
+            .parse()
+            .with_context(|| format!("--crop-size {s}: bad width"))?,
+        h.trim()
+            .parse()
+            .with_context(|| format!("--crop-size {s}: bad height"))?,
+    );
+    if w == 0 || h == 0 {
+        bail!("--crop-size {s}: width and height must be positive");
+    }
+    Ok(Size::new(w, h))
+}
+
+fn parse_box(v: &Value, what: &str) -> anyhow::Result<BoxF> {
+    let a = v
+        .as_array()
+        .filter(|a| a.len() == 4)
+        .with_context(|| format!("{what}: expected [x0, y0, x1, y1]"))?;
+    let f = |i: usize| {
+        a[i].as_f64()
+            .map(|x| x as f32)
+            .with_context(|| format!("{what}: coordinate {i} is not a number"))
+    };
+    let b = BoxF::new(f(0)?, f(1)?, f(2)?, f(3)?);
+    if !b.is_valid() {
+        bail!("{what}: {b:?} is not a valid box");
+    }
+    Ok(b)
+}
+
+fn load_image(
+    explicit: Option<&Path>,
+    recorded: &Value,
+    base: &Path,
+    which: &str,
+) -> anyhow::Result<(PathBuf, RgbImage)> {
+    let path = match explicit {
+        Some(p) => p.to_path_buf(),
+        None => {
+            let p = recorded["path"].as_str().with_context(|| {
+                format!("the matches file records no {which}.path; pass --{which}")
+            })?;
+            let p = PathBuf::from(p);
+            if p.is_relative() && !p.exists() {
+                base.join(p)
+            } else {
+                p
+            }
+        }
+    };
+    let img = viz::load_rgb(&path).with_context(|| format!("{which}: {}", path.display()))?;
+    if let (Some(w), Some(h)) = (recorded["width"].as_u64(), recorded["height"].as_u64()) {
+        if (w, h) != (img.width() as u64, img.height() as u64) {
+            bail!(
+                "{which} {} is {}x{}, but the matches were made on a {w}x{h} image",
+                path.display(),
+                img.width(),
+                img.height()
+            );
+        }
+    }
+    Ok((path, img))
+}
+
+/// Runs `mesa crop`.
+pub fn run_crop(args: CropArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.matches)
+        .with_context(|| format!("cannot read {}", args.matches.display()))?;
+    let v: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON", args.matches.display()))?;
+    let matches = v["matches"].as_array().with_context(|| {
+        format!(
+            "{}: no `matches` list (not a `mesa match` output)",
+            args.matches.display()
+        )
+    })?;
+    let base = args.matches.parent().unwrap_or(Path::new("."));
+    let (path0, img0) = load_image(args.image0.as_deref(), &v["image0"], base, "image0")?;
+    let (path1, img1) = load_image(args.image1.as_deref(), &v["image1"], base, "image1")?;
+    let crop = CropConfig {
+        mode: match args.mode.as_str() {
+            "arpm" => CropMode::Arpm,
+            "oar" => CropMode::Oar,
+            m => bail!("--mode {m}: expected arpm or oar"),
+        },
+        spread: if args.spread.is_finite() && args.spread > 0.0 {
+            args.spread
+        } else {
+            bail!("--spread {}: must be a positive number", args.spread)
+        },
+        crop_size: parse_size(&args.crop_size)?,
+    };
+    std::fs::create_dir_all(&args.out_dir)
+        .with_context(|| format!("creating {}", args.out_dir.display()))?;
+    let mut areas = Vec::with_capacity(matches.len());
+    for (index, m) in matches.iter().enumerate() {
+        let what = |k: &str| format!("{}: match {index} {k}", args.matches.display());
+        let box0 = parse_box(&m["box0"], &what("box0"))?;
+        let box1 = parse_box(&m["box1"], &what("box1"))?;
+        let side = |b: BoxF, img: &RgbImage, s: usize| -> anyhow::Result<ManifestCrop> {
+            let plan = plan_crop(b, img.size(), &crop).with_context(|| {
+                format!(
+                    "{}: {b:?} misses the {}x{} image",
+                    what(&format!("box{s}")),
+                    img.width(),
+                    img.height()
+                )
+            })?;
+            let file = format!("area_{index:03}_{s}.png");
+            let out = args.out_dir.join(&file);
+            viz::save_png(&out, &cut_crop(img, &plan))
+                .with_context(|| format!("writing {}", out.display()))?;
+            Ok(ManifestCrop { file, crop: plan })
+        };
+        let crop0 = side(box0, &img0, 0)?;
+        let crop1 = side(box1, &img1, 1)?;
+        areas.push(ManifestArea {
+            index,
+            box0: [box0.x0, box0.y0, box0.x1, box0.y1],
+            box1: [box1.x0, box1.y0, box1.x1, box1.y1],
+            crop0,
+            crop1,
+        });
+    }
+    let manifest = Manifest {
+        format: MANIFEST_FORMAT.into(),
+        image0: ManifestImage {
+            path: path0.display().to_string(),
+            width: img0.width(),
+            height: img0.height(),
+        },
+        image1: ManifestImage {
+            path: path1.display().to_string(),
+            width: img1.width(),
+            height: img1.height(),
+        },
+        crop,
+        areas,
+    };
+    let out = args.out_dir.join("manifest.json");
+    std::fs::write(&out, serde_json::to_string_pretty(&manifest)? + "\n")
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!(
+        "{} area crops ({}x{}) -> {}",
+        manifest.areas.len(),
+        crop.crop_size.width,
+        crop.crop_size.height,
+        out.display()
+    );
+    Ok(())
+}
+
+/// Crop-frame matches per area index, from JSON or text.
+pub fn parse_crop_matches(path: &Path, text: &str) -> anyhow::Result<Vec<(usize, Correspondence)>> {
+    let mut out = Vec::new();
+    if text.trim_start().starts_with('{') {
+        let v: Value =
+            serde_json::from_str(text).with_context(|| format!("{}: not JSON", path.display()))?;
+        let areas = v["areas"]
+            .as_array()
+            .with_context(|| format!("{}: no `areas` list", path.display()))?;
+        for (k, a) in areas.iter().enumerate() {
+            let index = a["index"]
+                .as_u64()
+                .with_context(|| format!("{}: areas[{k}] has no integer `index`", path.display()))?
+                as usize;
+            let rows = a["correspondences"].as_array().with_context(|| {
+                format!(
+                    "{}: areas[{k}] has no `correspondences` list",
+                    path.display()
+                )
+            })?;
+            for (r, row) in rows.iter().enumerate() {
+                let vals: Vec<f32> = row
+                    .as_array()
+                    .map(|c| {
+                        c.iter()
+                            .filter_map(|x| x.as_f64().map(|x| x as f32))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                out.push((
+                    index,
+                    correspondence(&vals).with_context(|| {
+                        format!("{}: areas[{k}].correspondences[{r}]", path.display())
+                    })?,
+                ));
+            }
+        }
+    } else {
+        for (n, line) in text.lines().enumerate() {
+            let line = line.split('#').next().unwrap_or("").trim();
+            if line.is_empty() {
+                continue;
+            }
+            let mut parts = line.split_whitespace();
+            let where_ = || format!("{}:{}", path.display(), n + 1);
+            let index: usize =
+                parts.next().unwrap_or("").parse().with_context(|| {
+                    format!("{}: the first field must be the area index", where_())
+                })?;
+            let vals: Vec<f32> = parts
+                .map(|p| p.parse::<f32>())
+                .collect::<Result<_, _>>()
+                .with_context(|| format!("{}: not a number", where_()))?;
+            out.push((index, correspondence(&vals).with_context(where_)?));
+        }
+    }
+    Ok(out)
+}
+
+fn correspondence(v: &[f32]) -> anyhow::Result<Correspondence> {
+    if !(v.len() == 4 || v.len() == 5) || v.iter().any(|x| !x.is_finite()) {
+        bail!("expected 4 or 5 finite numbers x0 y0 x1 y1 [score], got {v:?}");
+    }
+    Ok(Correspondence {
+        x0: v[0],
+        y0: v[1],
+        x1: v[2],
+        y1: v[3],
+        score: v.get(4).copied().unwrap_or(1.0),
+    })
+}
+
+/// Maps crop-frame (pixel-centre) matches of `manifest`'s areas to image frames.
+pub fn lift(
+    manifest: &Manifest,
+    matches: &[(usize, Correspondence)],
+) -> anyhow::Result<Vec<Correspondence>> {
+    matches
+        .iter()
+        .map(|(index, c)| {
+            let area = manifest
+                .areas
+                .iter()
+                .find(|a| a.index == *index)
+                .with_context(|| format!("area index {index} is not in the manifest"))?;
+            // Pixel centres → the crop's continuous frame (+½), then to the image frame.
+            let (x0, y0) = area
+                .crop0
+                .crop
+                .image_from_crop
+                .apply_f32(c.x0 + 0.5, c.y0 + 0.5);
+            let (x1, y1) = area
+                .crop1
+                .crop
+                .image_from_crop
+                .apply_f32(c.x1 + 0.5, c.y1 + 0.5);
+            Ok(Correspondence {
+                x0,
+                y0,
+                x1,
+                y1,
+                score: c.score,
+            })
+        })
+        .collect()
+}
+
+/// Runs `mesa lift`.
+pub fn run_lift(args: LiftArgs) -> anyhow::Result<()> {
+    let text = std::fs::read_to_string(&args.manifest)
+        .with_context(|| format!("cannot read {}", args.manifest.display()))?;
+    let manifest: Manifest = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a `mesa crop` manifest", args.manifest.display()))?;
+    if manifest.format != MANIFEST_FORMAT {
+        bail!(
+            "{}: format {:?}, expected {MANIFEST_FORMAT:?}",
+            args.manifest.display(),
+            manifest.format
+        );
+    }
+    let text = std::fs::read_to_string(&args.matches)
+        .with_context(|| format!("cannot read {}", args.matches.display()))?;
+    let matches = parse_crop_matches(&args.matches, &text)?;
+    let lifted = lift(&manifest, &matches).with_context(|| args.matches.display().to_string())?;
+    let merged = if args.nms_cell > 0.0 {
+        grid_nms(&lifted, args.nms_cell)
+    } else {
+        lifted
+    };
+    let rows: Vec<[f32; 5]> = merged
+        .iter()
+        .map(|c| [c.x0, c.y0, c.x1, c.y1, c.score])
+        .collect();
+    std::fs::write(
+        &args.out,
+        serde_json::to_string_pretty(&serde_json::json!({ "correspondences": rows }))? + "\n",
+    )
+    .with_context(|| format!("writing {}", args.out.display()))?;
+    println!(
+        "{} crop-frame matches -> {} in image frames -> {}",
+        matches.len(),
+        rows.len(),
+        args.out.display()
+    );
+    Ok(())
+}

@@ -1,0 +1,264 @@
+//! The point half of `cargo xtask eval`: plain XFeat (`mesa points`, full images) against
+//! MESA+XFeat (`mesa match --points`, A2PM inside the matched areas), side by side: matches per
+//! pair, MMA@1/3/5 px against the GT warp (mean over pairs), relative-pose AUC@5/10/20 by the
+//! LoFTR protocol (pairs with a GT pose only) and time per pair.
+
+use std::fmt::Write as _;
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use anyhow::{Context, Result};
+use mesa_core::Correspondence;
+use mesa_eval::auc::PoseAuc;
+use mesa_eval::geometry::{Intrinsics, RigidTransform};
+use mesa_eval::gt::GtGeometry;
+use mesa_eval::mma::{mma, MMA_THRESHOLDS_PX};
+use mesa_eval::pose::{estimate_relative_pose, pose_error, PoseConfig, PoseError};
+use serde_json::{json, Value};
+
+/// GT relative pose of a pair, with both cameras' intrinsics (OpenCV pixel-centre convention).
+#[derive(Debug, Clone)]
+pub struct PoseGt {
+    /// Intrinsics of image 0.
+    pub k0: Intrinsics,
+    /// Intrinsics of image 1.
+    pub k1: Intrinsics,
+    /// T_1←0.
+    pub cam1_from_cam0: RigidTransform,
+}
+
+/// Point metrics of one pair.
+#[derive(Debug, Clone)]
+pub struct PointPair {
+    /// Pair name.
+    pub name: String,
+    /// Correspondences.
+    pub matches: usize,
+    /// MMA at 1/3/5 px (`None` when no match has a valid GT warp).
+    pub mma: Option<[f64; 3]>,
+    /// `max(R_err, t_err)` in degrees (180 when the estimation failed); `None` without GT pose.
+    pub pose_err_deg: Option<f64>,
+    /// Wall time per pair, ms.
+    pub ms: f64,
+}
+
+/// Parses `[[x0, y0, x1, y1, score], …]`.
+pub fn parse_correspondences(v: &Value) -> Vec<Correspondence> {
+    v.as_array()
+        .map(|a| {
+            a.iter()
+                .filter_map(|c| {
+                    let f = |i: usize| c.get(i)?.as_f64().map(|x| x as f32);
+                    Some(Correspondence {
+                        x0: f(0)?,
+                        y0: f(1)?,
+                        x1: f(2)?,
+                        y1: f(3)?,
+                        score: f(4).unwrap_or(0.0),
+                    })
+                })
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// MMA and pose error of `matches`.
+pub fn point_metrics(
+    name: &str,
+    matches: &[Correspondence],
+    gt: Option<&dyn GtGeometry>,
+    pose: Option<&PoseGt>,
+    ms: f64,
+) -> PointPair {
+    let mma = gt.and_then(|gt| {
+        let m = mma(matches, gt, &MMA_THRESHOLDS_PX);
+        (m.valid > 0).then(|| [m.accuracy[0], m.accuracy[1], m.accuracy[2]])
+    });
+    let pose_err_deg =
+        pose.map(
+            |p| match estimate_relative_pose(matches, &p.k0, &p.k1, &PoseConfig::default()) {
+                Ok(Some(est)) => pose_error(&est.cam1_from_cam0, &p.cam1_from_cam0).max_deg(),
+                _ => PoseError::FAILED.max_deg(),
+            },
+        );
+    PointPair {
+        name: name.to_string(),
+        matches: matches.len(),
+        mma,
+        pose_err_deg,
+        ms,
+    }
+}
+
+/// A pair for [`run_plain`]: name, images, dense GT, pose GT.
+pub type PlainPair<'a> = (
+    String,
+    &'a Path,
+    &'a Path,
+    Option<&'a dyn GtGeometry>,
+    Option<&'a PoseGt>,
+);
+
+/// Runs `mesa points` on every pair (`--top-k` as `mesa points`' default) and scores it.
+pub fn run_plain(mesa: &Path, pairs: &[PlainPair<'_>], out: &Path) -> Result<Vec<PointPair>> {
+    let dir = out.join("plain-xfeat");
+    std::fs::create_dir_all(&dir)?;
+    let mut results = Vec::new();
+    for (i, (name, image0, image1, gt, pose)) in pairs.iter().enumerate() {
+        let path = dir.join(format!("pair_{:05}.json", i + 1));
+        let t = Instant::now();
+        let status = Command::new(mesa)
+            .arg("points")
+            .arg(image0)
+            .arg(image1)
+            .arg("--out")
+            .arg(&path)
+            .status()
+            .with_context(|| format!("starting {}", mesa.display()))?;
+        let wall_ms = t.elapsed().as_secs_f64() * 1e3;
+        if !status.success() {
+            eprintln!("mesa points failed on {name} ({status}); skipped");
+            continue;
+        }
+        let v: Value = serde_json::from_str(&std::fs::read_to_string(&path)?)
+            .with_context(|| format!("parsing {}", path.display()))?;
+        let c = parse_correspondences(&v["correspondences"]);
+        // In-process time (model loading excluded), as MESA's stage totals; the process wall
+        // time only when an old binary wrote no stats.
+        let ms = v["stats"]["timings_ms"]["total"]
+            .as_f64()
+            .unwrap_or(wall_ms);
+        results.push(point_metrics(name, &c, *gt, *pose, ms));
+    }
+    Ok(results)
+}
+
+fn mean(v: impl Iterator<Item = f64>) -> f64 {
+    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
+    if n == 0 {
+        f64::NAN
+    } else {
+        s / n as f64
+    }
+}
+
+/// Summary of one method's point results.
+pub fn summarise(rows: &[PointPair]) -> Value {
+    let mma: Vec<[f64; 3]> = rows.iter().filter_map(|r| r.mma).collect();
+    let errs: Vec<f64> = rows.iter().filter_map(|r| r.pose_err_deg).collect();
+    let auc = (!errs.is_empty()).then(|| PoseAuc::from_errors(&errs).percent());
+    let mma_mean = [0, 1, 2].map(|k| mean(mma.iter().map(|m| m[k])));
+    json!({
+        "pairs": rows.len(),
+        "matches_per_pair": mean(rows.iter().map(|r| r.matches as f64)),
+        "mma_1_3_5": mma_mean,
+        "pose_pairs": errs.len(),
+        "auc_5_10_20_percent": auc,
+        "ms_per_pair": mean(rows.iter().map(|r| r.ms)),
+        "per_pair": rows.iter().map(|r| json!({"name": r.name, "matches": r.matches, "mma": r.mma, "pose_err_deg": r.pose_err_deg, "ms": r.ms})).collect::<Vec<_>>(),
+    })
+}
+
+/// The side-by-side text table of `(method, rows)`.
+pub fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "  {:<24} {:>5} {:>8} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>9}",
+        "points",
+        "pairs",
+        "matches",
+        "MMA@1",
+        "MMA@3",
+        "MMA@5",
+        "AUC@5",
+        "AUC@10",
+        "AUC@20",
+        "ms/pair"
+    );
+    let mut out = serde_json::Map::new();
+    for (name, rows) in methods {
+        let v = summarise(rows);
+        let m = |k: usize| v["mma_1_3_5"][k].as_f64().unwrap_or(f64::NAN);
+        let a = |k: usize| {
+            v["auc_5_10_20_percent"][k]
+                .as_f64()
+                .map_or_else(|| "—".to_string(), |x| format!("{x:.1}"))
+        };
+        let _ = writeln!(
+            s,
+            "  {:<24} {:>5} {:>8.0} {:>6.3} {:>6.3} {:>6.3} {:>6} {:>6} {:>6} {:>9.0}",
+            name,
+            rows.len(),
+            v["matches_per_pair"].as_f64().unwrap_or(f64::NAN),
+            m(0),
+            m(1),
+            m(2),
+            a(0),
+            a(1),
+            a(2),
+            v["ms_per_pair"].as_f64().unwrap_or(f64::NAN),
+        );
+        out.insert(name.clone(), v);
+    }
+    (s, Value::Object(out))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mesa_core::Size;
+
+    /// Image 1 = image 0 shifted by (+10, 0).
+    struct Shift;
+    impl GtGeometry for Shift {
+        fn size0(&self) -> Size {
+            Size::new(100, 100)
+        }
+        fn size1(&self) -> Size {
+            Size::new(100, 100)
+        }
+        fn warp_0to1(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+            (x + 10.0 < 100.0).then_some((x + 10.0, y))
+        }
+        fn warp_1to0(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+            (x >= 10.0).then_some((x - 10.0, y))
+        }
+    }
+
+    #[test]
+    fn correspondences_parse_and_score_against_the_warp() {
+        let v = json!([
+            [1.0, 2.0, 11.0, 2.0, 0.9],
+            [5.0, 5.0, 17.0, 5.0],
+            [95.0, 1.0, 0.0, 0.0, 1.0],
+            "bad"
+        ]);
+        let c = parse_correspondences(&v);
+        assert_eq!(c.len(), 3);
+        let p = point_metrics("t", &c, Some(&Shift), None, 1.0);
+        assert_eq!(p.matches, 3);
+        // Two valid warps (the third leaves the image): errors 0 px and 2 px.
+        assert_eq!(p.mma, Some([0.5, 1.0, 1.0]));
+        assert_eq!(p.pose_err_deg, None);
+        let s = summarise(&[p]);
+        assert_eq!(s["auc_5_10_20_percent"], Value::Null);
+        assert_eq!(s["matches_per_pair"], json!(3.0));
+    }
+
+    #[test]
+    fn too_few_matches_count_as_a_failed_pose() {
+        let gt = PoseGt {
+            k0: Intrinsics::new(500.0, 500.0, 50.0, 50.0),
+            k1: Intrinsics::new(500.0, 500.0, 50.0, 50.0),
+            cam1_from_cam0: RigidTransform::IDENTITY,
+        };
+        let c = parse_correspondences(&json!([[1.0, 2.0, 11.0, 2.0, 0.9]]));
+        let p = point_metrics("t", &c, None, Some(&gt), 1.0);
+        assert_eq!(p.pose_err_deg, Some(180.0));
+        assert_eq!(p.mma, None);
+        let s = summarise(&[p]);
+        assert_eq!(s["auc_5_10_20_percent"], json!([0.0, 0.0, 0.0]));
+    }
+}
