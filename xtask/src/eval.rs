@@ -52,6 +52,15 @@ pub struct Args {
     /// Output folder.
     #[arg(long, default_value = "out/eval")]
     pub out: PathBuf,
+    /// Pair list for `scannet` (SuperGlue `*_pairs_with_gt.txt`, or lines `scene id0 id1` /
+    /// `scene_id0_id1` for LoFTR-layout scene folders under --root).
+    #[arg(long)]
+    pub pairs: Option<PathBuf>,
+    /// Masks per image from this folder (any mask format): `<DIR>/<image path relative to the
+    /// set root, extension replaced by .json/.png/.npy>` or a SAM folder `<DIR>/<that path>/`;
+    /// images without a mask file use the built-in segmenter.
+    #[arg(long)]
+    pub masks: Option<PathBuf>,
     /// Skip the point half (plain XFeat vs MESA+XFeat: MMA, pose AUC).
     #[arg(long)]
     pub no_points: bool,
@@ -125,9 +134,21 @@ fn data_root(args: &Args) -> Result<PathBuf> {
         .context("no --root and MESA_DATA_DIR is unset: the real sets cannot be found")
 }
 
-fn real_items(set: &str, root: &Path) -> Result<Vec<EvalItem>> {
+fn real_items(set: &str, root: &Path, args: &Args) -> Result<Vec<EvalItem>> {
     let dir = root.join(set);
     let pairs = match set {
+        // User sets: --root is the set itself.
+        "homography" => mesa_eval::datasets::load_homography_set(root)?,
+        "scannet" => {
+            let list = args.pairs.clone().context(
+                "`scannet` needs --pairs FILE (SuperGlue pairs-with-gt or scene id0 id1)",
+            )?;
+            match mesa_eval::datasets::load_superglue_pairs(&list, root) {
+                Ok(p) => p,
+                Err(first) => mesa_eval::datasets::load_scannet_pair_list(root, &list)
+                    .with_context(|| format!("{first}"))?,
+            }
+        }
         "oxford-boat" | "oxford-graf" => load_oxford(&dir)?,
         "rgbd-kinect" => {
             let k = Intrinsics::new(518.0, 519.0, 325.5, 253.5);
@@ -142,10 +163,7 @@ fn real_items(set: &str, root: &Path) -> Result<Vec<EvalItem>> {
     pairs
         .into_iter()
         .map(|p| {
-            let gt = Some(
-                p.load_gt()?
-                    .with_context(|| format!("pair {} has no dense GT", p.name))?,
-            );
+            let gt = p.load_gt()?;
             let pose = match (p.k0, p.k1, p.cam1_from_cam0) {
                 (Some(k0), Some(k1), Some(cam1_from_cam0)) => Some(PoseGt {
                     k0,
@@ -164,6 +182,42 @@ fn real_items(set: &str, root: &Path) -> Result<Vec<EvalItem>> {
             })
         })
         .collect()
+}
+
+/// Mask file (or SAM folder) of `image` under `masks_dir`, by its path relative to `base`.
+fn mask_for(image: &Path, masks_dir: &Path, base: &Path) -> Option<PathBuf> {
+    let rel = image
+        .strip_prefix(base)
+        .ok()
+        .map(Path::to_path_buf)
+        .or_else(|| image.file_name().map(PathBuf::from))?;
+    let stem = masks_dir.join(rel.with_extension(""));
+    ["json", "png", "npy"]
+        .iter()
+        .map(|e| stem.with_extension(e))
+        .chain(std::iter::once(stem.clone()))
+        .find(|p| p.exists())
+}
+
+/// Uses `--masks` files where both images of a pair have one.
+fn attach_masks(items: &mut [EvalItem], masks_dir: &Path, base: &Path) {
+    let mut missing = 0;
+    for it in items.iter_mut() {
+        match (
+            mask_for(&it.image0, masks_dir, base),
+            mask_for(&it.image1, masks_dir, base),
+        ) {
+            (Some(a), Some(b)) => it.masks = Some((a, b)),
+            _ => missing += 1,
+        }
+    }
+    if missing > 0 {
+        eprintln!(
+            "--masks {}: {missing} of {} pairs have no mask file for both images; they use the built-in segmenter",
+            masks_dir.display(),
+            items.len()
+        );
+    }
 }
 
 /// The ScanNet scene: frame pairs 5, 10 and 15 frames apart, masks from its GT label maps
@@ -490,7 +544,7 @@ fn csv(runs: &[Run]) -> String {
 /// of the shipped model on held-out area pairs (synthetic scenes and the `--root` sets), by the
 /// trainer's `--eval-only --no-save` (the model folder is not modified).
 fn eval_similarity(args: &Args, cargo: &str) -> Result<u8> {
-    let model = paths::root().join("models").join("similarity-v3");
+    let model = paths::root().join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
     let mut cmd = Command::new(cargo);
     cmd.args([
         "run",
@@ -557,7 +611,18 @@ pub fn run(args: Args) -> Result<u8> {
         let items = if set == "synthetic" {
             synthetic_items(&args, &out.join("scenes"))?
         } else {
-            match data_root(&args).and_then(|root| real_items(set, &root)) {
+            match data_root(&args).and_then(|root| {
+                let mut items = real_items(set, &root, &args)?;
+                if let Some(dir) = &args.masks {
+                    let base = if matches!(set, "scannet" | "homography") {
+                        root.clone()
+                    } else {
+                        root.join(set)
+                    };
+                    attach_masks(&mut items, dir, &base);
+                }
+                Ok(items)
+            }) {
                 Ok(v) => v,
                 Err(e) => {
                     eprintln!("SKIPPED {set}: {e:#}");

@@ -194,7 +194,7 @@ pub fn default_model_dir() -> PathBuf {
         .unwrap_or_else(|| PathBuf::from("."));
     std::env::var_os("MESA_MODEL_DIR")
         .map(PathBuf::from)
-        .unwrap_or_else(|| root.join("models").join("similarity-v3"))
+        .unwrap_or_else(|| root.join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR))
 }
 
 /// The backend the card says scores best (`best_backend`), else coverage.

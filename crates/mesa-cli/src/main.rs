@@ -26,7 +26,7 @@ pub use exit::Internal;
 #[derive(Parser, Debug)]
 #[command(name = "mesa", version, about)]
 struct Cli {
-    /// More logging (-v: info with stage timings, -vv: debug).
+    /// More logging (-v: info with stage timings, -vv: debug with every span's time on close).
     #[arg(short, long, action = clap::ArgAction::Count, global = true)]
     verbose: u8,
     #[command(subcommand)]
@@ -106,8 +106,15 @@ fn init_tracing(verbose: u8) {
     };
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(default));
+    // -vv also reports every span's busy/idle time when it closes (per-stage timings).
+    let span_events = if verbose >= 2 {
+        tracing_subscriber::fmt::format::FmtSpan::CLOSE
+    } else {
+        tracing_subscriber::fmt::format::FmtSpan::NONE
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
+        .with_span_events(span_events)
         .with_writer(std::io::stderr)
         .try_init();
 }

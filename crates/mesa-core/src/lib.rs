@@ -14,6 +14,10 @@ pub mod image;
 pub mod mask;
 pub mod traits;
 
+/// The shipped learned-similarity model folder, relative to the project root (weights +
+/// `card.json`; read by `mesa match` and `cargo xtask eval similarity`).
+pub const DEFAULT_SIMILARITY_MODEL_DIR: &str = "models/similarity-v4";
+
 pub use boxf::BoxF;
 pub use error::CoreError;
 pub use frame::{Affine2, Size};

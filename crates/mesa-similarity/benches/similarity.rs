@@ -21,7 +21,7 @@ fn bench(c: &mut Criterion) {
     tch::set_num_threads(2);
     tch::manual_seed(0);
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let model_dir = root.join("models/similarity-v3");
+    let model_dir = root.join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
     let model = LearnedModel::load(&model_dir, Device::Cpu).unwrap_or_else(|e| {
         eprintln!("{e}; benchmarking an untrained head of the default shape");
         LearnedModel::new(

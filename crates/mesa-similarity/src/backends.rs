@@ -579,6 +579,15 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         })
     }
 
+    /// Turns the coverage cascade off (`gate_min_coverage = 0`, `head_top_k = 0`): the head
+    /// scores every pair with at least `gate_min_matches` patch matches. For pair-level
+    /// evaluation and calibration of the head itself.
+    pub fn head_only(mut self) -> Self {
+        self.gate_min_coverage = 0.0;
+        self.head_top_k = 0;
+        self
+    }
+
     /// Pairs the head has scored so far (the gate's rejects excluded).
     pub fn head_pairs(&self) -> usize {
         self.head_pairs

@@ -4,7 +4,7 @@
 //! which costs microseconds instead of one backbone pass and one correlation per area pair.
 
 use mesa_core::{BoxF, Size};
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::SimilarityError;
 
@@ -88,8 +88,9 @@ fn inside(b: &BoxF, p: &[f32; 2]) -> bool {
     p[0] >= b.x0 && p[0] < b.x1 && p[1] >= b.y0 && p[1] < b.y1
 }
 
-/// Rows of the cosine matrix computed at once (bounds memory to `ROW_CHUNK · N1` floats).
-const ROW_CHUNK: i64 = 1024;
+/// Rows of the cosine matrix computed at once (bounds memory to `ROW_CHUNK · N` floats; 256 was
+/// the fastest of 128–1024 for 4800 patches).
+const ROW_CHUNK: i64 = 256;
 
 fn valid_patches(
     map: &Tensor,
@@ -160,25 +161,29 @@ impl PatchMatches {
             if n0 == 0 || n1 == 0 {
                 return Ok(empty);
             }
-            let d1t = d1.transpose(0, 1).contiguous();
-            let mut row_best = Vec::with_capacity(n0 as usize);
-            let mut row_arg = Vec::with_capacity(n0 as usize);
-            let mut col_best = Tensor::full([n1], f64::NEG_INFINITY, (Kind::Float, d0.device()));
-            let mut col_arg = Tensor::zeros([n1], (Kind::Int64, d0.device()));
-            let mut start = 0;
-            while start < n0 {
-                let len = row_chunk.max(1).min(n0 - start);
-                let s = d0.narrow(0, start, len).mm(&d1t); // (len, N1)
-                let (rb, ra) = s.max_dim(1, false);
-                row_best.extend(Vec::<f32>::try_from(rb)?);
-                row_arg.extend(Vec::<i64>::try_from(ra)?);
-                let (cb, ca) = s.max_dim(0, false);
-                let better = cb.gt_tensor(&col_best);
-                col_best = cb.where_self(&better, &col_best);
-                col_arg = (ca + start).where_self(&better, &col_arg);
-                start += len;
-            }
-            let col_arg = Vec::<i64>::try_from(col_arg)?;
+            // Row and column nearest neighbours as two row-wise passes (d0·d1ᵀ, then d1·d0ᵀ):
+            // a reduction along contiguous rows is several times faster than one along columns
+            // (measured 47 ms against 84 ms for 4800² patches, 2 threads, chunks of 256).
+            let row_nn =
+                |a: &Tensor, b: &Tensor| -> Result<(Vec<f32>, Vec<i64>), SimilarityError> {
+                    let bt = b.transpose(0, 1).contiguous();
+                    let n = a.size()[0];
+                    let (mut best, mut arg) = (
+                        Vec::with_capacity(n as usize),
+                        Vec::with_capacity(n as usize),
+                    );
+                    let mut start = 0;
+                    while start < n {
+                        let len = row_chunk.max(1).min(n - start);
+                        let (vb, va) = a.narrow(0, start, len).mm(&bt).max_dim(1, false);
+                        best.extend(Vec::<f32>::try_from(vb)?);
+                        arg.extend(Vec::<i64>::try_from(va)?);
+                        start += len;
+                    }
+                    Ok((best, arg))
+                };
+            let (row_best, row_arg) = row_nn(&d0, &d1)?;
+            let (_, col_arg) = row_nn(&d1, &d0)?;
             let mut out = empty;
             for (i, (&j, &c)) in row_arg.iter().zip(&row_best).enumerate() {
                 if c as f64 >= min_cosine && col_arg[j as usize] == i as i64 {
@@ -314,5 +319,50 @@ mod tests {
         let g = grid(12, 8);
         let m = coded_map(12, 8, (0, 0));
         assert!(PatchMatches::compute(&m, grid(11, 8), &m, g, 0.8).is_err());
+    }
+
+    #[test]
+    fn matches_equal_brute_force_mutual_nearest_neighbours_on_random_maps() {
+        tch::manual_seed(4);
+        let (cols, rows, c) = (9u32, 7u32, 16i64);
+        let g = grid(cols, rows);
+        let m0 = Tensor::randn(
+            [1, c, rows as i64, cols as i64],
+            (tch::Kind::Float, tch::Device::Cpu),
+        );
+        let m1 = Tensor::randn(
+            [1, c, rows as i64, cols as i64],
+            (tch::Kind::Float, tch::Device::Cpu),
+        );
+        let pm = PatchMatches::compute_in_chunks(&m0, g, &m1, g, 0.2, 5).unwrap();
+        // Brute force on the normalised descriptors.
+        let desc = |m: &Tensor| -> Vec<Vec<f32>> {
+            let flat = m.view([c, -1]).transpose(0, 1).contiguous();
+            let v = Vec::<f32>::try_from(flat.flatten(0, -1)).unwrap();
+            v.chunks(c as usize)
+                .map(|d| {
+                    let n = d.iter().map(|x| x * x).sum::<f32>().sqrt();
+                    d.iter().map(|x| x / n).collect()
+                })
+                .collect()
+        };
+        let (a, b) = (desc(&m0), desc(&m1));
+        let cos = |i: usize, j: usize| a[i].iter().zip(&b[j]).map(|(x, y)| x * y).sum::<f32>();
+        let argmax = |n: usize, f: &dyn Fn(usize) -> f32| {
+            (0..n).fold(0, |best, k| if f(k) > f(best) { k } else { best })
+        };
+        let mut want = Vec::new();
+        for i in 0..a.len() {
+            let j = argmax(b.len(), &|j| cos(i, j));
+            let back = argmax(a.len(), &|k| cos(k, j));
+            if back == i && cos(i, j) >= 0.2 {
+                let (ci, ri) = (i as u32 % cols, i as u32 / cols);
+                let (cj, rj) = (j as u32 % cols, j as u32 / cols);
+                want.push((g.centre(ci, ri), g.centre(cj, rj)));
+            }
+        }
+        let got: Vec<_> = pm.xy0.iter().copied().zip(pm.xy1.iter().copied()).collect();
+        assert!(!want.is_empty());
+        assert_eq!(got, want);
     }
 }

@@ -362,7 +362,7 @@ fn repo_root() -> PathBuf {
 /// non-overlapping area, with calibrated scores in [0, 1].
 #[test]
 fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
-    let model_dir = repo_root().join("models/similarity-v3");
+    let model_dir = repo_root().join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
     let weights = repo_root().join("weights/xfeat.safetensors");
     if !weights.exists() || !model_dir.join("head.safetensors").exists() {
         eprintln!(

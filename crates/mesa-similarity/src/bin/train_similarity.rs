@@ -346,6 +346,7 @@ fn shared_map_raw(
                 &rgb1,
                 FeatureMode::SharedMap,
             )?
+            .head_only()
             .raw_scores(&refs)?,
             "coverage" => {
                 CoverageSimilarity::new(backbone, &rgb0, &rgb1, area, FeatureMode::SharedMap, cov)?
@@ -517,6 +518,7 @@ fn evaluate(
                     &p.rgb1,
                     FeatureMode::SharedMap,
                 )?
+                .head_only()
                 .raw_scores(&refs)?,
             );
             secs[3] += t.elapsed().as_secs_f64();
