@@ -42,6 +42,10 @@ fn bench(c: &mut Criterion) {
         ),
         |b| b.iter(|| model.raw_similarity(&d0, &d1, (grid, grid)).unwrap()),
     );
+    let (e0, e1) = (d0.narrow(0, 0, 1), d1.narrow(0, 0, 1));
+    g.bench_function("learned head, 1 pair", |b| {
+        b.iter(|| model.raw_similarity(&e0, &e1, (grid, grid)).unwrap())
+    });
     g.bench_function(format!("correlation evidence alone, {batch} pairs"), |b| {
         b.iter(|| {
             mesa_similarity::evidence::correlation_evidence(

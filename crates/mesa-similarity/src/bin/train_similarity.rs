@@ -638,12 +638,13 @@ fn main() -> Result<()> {
     };
     tch::manual_seed(args.seed as i64);
     let started = Instant::now();
-    let backbone = load_backbone(&args, device)?;
+    // Argument checks before anything slow is loaded.
     let mode = match args.features.as_str() {
         "per-area" => FeatureMode::PerArea,
         "shared-map" => FeatureMode::SharedMap,
         f => bail!("--features {f}: expected per-area or shared-map"),
     };
+    let backbone = load_backbone(&args, device)?;
     let area = AreaImageConfig {
         area_px: args.area_px.unwrap_or(match mode {
             FeatureMode::PerArea => 320,
