@@ -201,6 +201,14 @@ impl<B: DenseBackbone> AreaFeatures<B> {
         Ok((self.crop_box(&pair.0)?, self.crop_box(&pair.1)?))
     }
 
+    /// [`AreaFeatures::box_pair`] of every pair.
+    pub fn box_pairs(
+        &self,
+        pairs: &[(AreaImageRef, AreaImageRef)],
+    ) -> Result<Vec<(BoxF, BoxF)>, SimilarityError> {
+        pairs.iter().map(|p| self.box_pair(p)).collect()
+    }
+
     /// The feature mode.
     pub fn mode(&self) -> FeatureMode {
         self.mode
@@ -404,10 +412,7 @@ impl<B: DenseBackbone> CoverageSimilarity<B> {
     ) -> Result<Vec<f32>, SimilarityError> {
         check_pairs(pairs)?;
         if self.features.mode() == FeatureMode::SharedMap {
-            let boxes: Vec<(BoxF, BoxF)> = pairs
-                .iter()
-                .map(|p| self.features.box_pair(p))
-                .collect::<Result<_, _>>()?;
+            let boxes = self.features.box_pairs(pairs)?;
             let pm = self.features.patch_matches(self.config.min_cosine)?;
             return Ok(boxes.iter().map(|(a, b)| pm.coverage(a, b).0).collect());
         }
@@ -610,10 +615,7 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         if self.features.mode() == FeatureMode::SharedMap
             && (self.gate_min_matches > 0 || self.gate_min_coverage > 0.0 || self.head_top_k > 0)
         {
-            let boxes: Vec<(BoxF, BoxF)> = pairs
-                .iter()
-                .map(|p| self.features.box_pair(p))
-                .collect::<Result<_, _>>()?;
+            let boxes = self.features.box_pairs(pairs)?;
             let pm = self.features.patch_matches(self.gate_min_cosine)?;
             let counts: Vec<usize> = boxes.iter().map(|(a, b)| pm.count_between(a, b)).collect();
             let coverage_raw: Vec<f32> = boxes.iter().map(|(a, b)| pm.coverage(a, b).0).collect();
