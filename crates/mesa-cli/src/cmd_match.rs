@@ -229,7 +229,8 @@ pub fn load_masks(path: &Path, image: &RgbImage, frame: Size) -> anyhow::Result<
     Ok(mesa_masks::load(path, &opts)?.masks)
 }
 
-/// Builds the similarity factory for `kind`.
+/// Builds the similarity factory for `kind` (backbone and head warmed up for `graph_frame`;
+/// the learned cascade is `(gate_coverage, head_top_k)`).
 ///
 /// The backbone and model are shared by the factory's similarities within one thread (tch
 /// tensors are not `Sync`); `mesa batch` builds one pipeline per worker thread.
@@ -240,8 +241,8 @@ pub fn similarity_factory(
     card: &ModelCard,
     dev: Device,
     mode: FeatureMode,
-    gate_coverage: f32,
-    head_top_k: usize,
+    graph_frame: Size,
+    (gate_coverage, head_top_k): (f32, usize),
 ) -> anyhow::Result<SimilarityFactory> {
     if !(0.0..=1.0).contains(&gate_coverage) {
         anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
@@ -256,6 +257,8 @@ pub fn similarity_factory(
     let descriptor_calibration = card.matcher_calibration_for(&calibration_key("descriptor", mode));
     let weights = mesa_similarity::xfeat::default_weights();
     let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
+    // One-time libtorch set-up at load time rather than inside the first pair's timings.
+    backbone.warm_up(graph_frame.width, graph_frame.height)?;
     let backend = |e: mesa_similarity::SimilarityError| CoreError::Backend {
         backend: "similarity".into(),
         message: e.to_string(),
@@ -268,6 +271,7 @@ pub fn similarity_factory(
                     model_dir.display()
                 )
             })?);
+            model.warm_up(16)?;
             Box::new(move |i0: &RgbImage, i1: &RgbImage| {
                 let mut s =
                     LearnedSimilarity::new(Arc::clone(&backbone), Arc::clone(&model), i0, i1, mode)
@@ -364,8 +368,8 @@ impl Pipeline {
             &card,
             dev,
             mode,
-            options.gate_coverage,
-            options.head_top_k,
+            frame,
+            (options.gate_coverage, options.head_top_k),
         )?;
         let matcher = AreaMatcher::new(config, factory)?;
         let points: Option<Box<dyn PointMatcher>> = if options.points {

@@ -188,6 +188,17 @@ impl LearnedModel {
             .unwrap_or(Calibration::Identity)
     }
 
+    /// One forward on a blank batch of `batch` pairs at the card's grid, so that the one-time
+    /// set-up is paid at load time.
+    pub fn warm_up(&self, batch: i64) -> Result<(), SimilarityError> {
+        let g = self.card.area.grid() as i64;
+        let d = Tensor::ones(
+            [batch.max(1), g * g, self.card.head.descriptor_dim],
+            (tch::Kind::Float, self.vs.device()),
+        ) / (self.card.head.descriptor_dim as f64).sqrt();
+        self.raw_similarity(&d, &d, (g, g)).map(|_| ())
+    }
+
     /// Raw `mean(σ⁰)·mean(σ¹)` for batched descriptors `(B, N, C)` on a `grid` patch grid.
     pub fn raw_similarity(
         &self,

@@ -20,6 +20,21 @@ impl XFeatBackbone {
     pub fn xfeat(&self) -> &XFeat {
         &self.xfeat
     }
+
+    /// One pass on a blank `width × height` image (rounded up to multiples of 32), so that
+    /// libtorch's one-time set-up (≈ 25 ms on 2 CPU cores) is paid at load time, not by the
+    /// first image pair.
+    pub fn warm_up(&self, width: u32, height: u32) -> Result<(), SimilarityError> {
+        let (w, h) = (
+            width.div_ceil(32).max(1) * 32,
+            height.div_ceil(32).max(1) * 32,
+        );
+        let blank = Tensor::zeros(
+            [1, 1, h as i64, w as i64],
+            (tch::Kind::Float, self.xfeat.device()),
+        );
+        self.dense(&blank).map(|_| ())
+    }
 }
 
 /// The default weights path (`$MESA_WEIGHTS_DIR`, else the project's `weights/`).
