@@ -614,7 +614,7 @@ pub fn run(args: Args) -> Result<u8> {
             match data_root(&args).and_then(|root| {
                 let mut items = real_items(set, &root, &args)?;
                 if let Some(dir) = &args.masks {
-                    let base = if matches!(set, "scannet" | "homography") {
+                    let base = if matches!(set, "scannet" | "pairs" | "homography") {
                         root.clone()
                     } else {
                         root.join(set)
