@@ -294,7 +294,8 @@ fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
             mesa_synth::gt::relative_pose(&cams[s].world_from_camera, &cams[d].world_from_camera)
         };
         // mesa-synth's principal point is in continuous coordinates (pixel (0, 0) spans
-        // [0, 1)); point matchers report pixel centres at integers (OpenCV's convention).
+        // [0, 1)); mesa-eval's `Intrinsics` use OpenCV's convention (centre of pixel (0, 0) at
+        // (0, 0)) and add the half pixel back when normalising image-frame points.
         let k =
             |c: &mesa_synth::math::Intrinsics| Intrinsics::new(c.fx, c.fy, c.cx - 0.5, c.cy - 0.5);
         let r = rel(0, 1);
@@ -581,15 +582,7 @@ pub fn run(args: Args) -> Result<u8> {
     if args.set == "similarity" {
         return eval_similarity(&args, &cargo);
     }
-    let status = Command::new(cargo)
-        .args(["build", "--release", "-p", "mesa-cli"])
-        .current_dir(paths::root())
-        .status()
-        .context("cannot start cargo build")?;
-    if !status.success() {
-        bail!("building mesa failed");
-    }
-    let mesa = paths::root().join("target").join("release").join("mesa");
+    let mesa = paths::build_mesa(false)?;
     let sets: Vec<&str> = match args.set.as_str() {
         "all" => vec![
             "oxford-boat",

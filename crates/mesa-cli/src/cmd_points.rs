@@ -20,8 +20,10 @@ pub struct Args {
     /// `match_xfeat` default).
     #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
     pub min_cossim: f32,
-    /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in image pixels, "stats":
-    /// {"timings_ms": {"features", "matching", "total"}} (model loading excluded)}.
+    /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in each image's frame
+    /// (pixel i covers [i, i+1), as `mesa match --points`; the package's pixel-centre keypoints
+    /// + half a pixel), "stats": {"timings_ms": {"features", "matching", "total"}} (model
+    /// loading excluded)}.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
@@ -49,7 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let f0 = xfeat.detect_and_compute(&img0, args.top_k)?;
     let f1 = xfeat.detect_and_compute(&img1, args.top_k)?;
     let features_ms = started.elapsed().as_secs_f64() * 1e3;
-    let matches = mesa_xfeat::match_mnn(&f0, &f1, args.min_cossim)?;
+    let matches = mesa_xfeat::match_mnn_image_frame(&f0, &f1, args.min_cossim)?;
     let total_ms = started.elapsed().as_secs_f64() * 1e3;
     let json = PointsJson {
         correspondences: matches

@@ -148,9 +148,12 @@ fn points_on_oxford_boat_match_the_ground_truth() {
                 .iter()
                 .map(|x| x.as_f64().unwrap())
                 .collect();
-            let w = h[6] * c[0] + h[7] * c[1] + h[8];
-            let u = (h[0] * c[0] + h[1] * c[1] + h[2]) / w;
-            let v = (h[3] * c[0] + h[4] * c[1] + h[5]) / w;
+            // `mesa points` reports the image frame (pixel centres at i + 0.5); H1to2 maps
+            // pixel-centre coordinates (centres at i), so shift in and out by half a pixel.
+            let (x, y) = (c[0] - 0.5, c[1] - 0.5);
+            let w = h[6] * x + h[7] * y + h[8];
+            let u = (h[0] * x + h[1] * y + h[2]) / w + 0.5;
+            let v = (h[3] * x + h[4] * y + h[5]) / w + 0.5;
             ((u - c[2]).powi(2) + (v - c[3]).powi(2)).sqrt() <= 3.0
         })
         .count();

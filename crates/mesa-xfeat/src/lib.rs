@@ -460,6 +460,24 @@ pub fn match_mnn(
     )
 }
 
+/// [`match_mnn`] with both points moved into mesa-core's continuous image frame (pixel `i`
+/// covers `[i, i + 1)`): the package's keypoint `x` (a pixel centre of the network-input grid)
+/// becomes `x + scale/2`. The frame every mesa-rs consumer (A2PM, evaluation) expects.
+pub fn match_mnn_image_frame(
+    f0: &Features,
+    f1: &Features,
+    min_cossim: f32,
+) -> Result<Vec<Correspondence>, XFeatError> {
+    let mut matches = match_mnn(f0, f1, min_cossim)?;
+    for m in &mut matches {
+        m.x0 += f0.scale[0] / 2.0;
+        m.y0 += f0.scale[1] / 2.0;
+        m.x1 += f1.scale[0] / 2.0;
+        m.y1 += f1.scale[1] / 2.0;
+    }
+    Ok(matches)
+}
+
 /// The built-in point matcher: XFeat sparse features + mutual nearest neighbours.
 #[derive(Debug)]
 pub struct XFeatMatcher {
@@ -490,8 +508,7 @@ impl PointMatcher for XFeatMatcher {
         "xfeat"
     }
 
-    /// Correspondences in each crop's continuous frame (pixel `i` covers `[i, i+1)`): the
-    /// package's keypoint `x` (a pixel centre) becomes `x + scale/2`.
+    /// Correspondences in each crop's continuous frame ([`match_mnn_image_frame`]).
     fn match_pair(
         &mut self,
         crop0: &RgbImage,
@@ -509,13 +526,6 @@ impl PointMatcher for XFeatMatcher {
             .xfeat
             .detect_and_compute(crop1, self.top_k)
             .map_err(backend)?;
-        let mut matches = match_mnn(&f0, &f1, self.min_cossim).map_err(backend)?;
-        for m in &mut matches {
-            m.x0 += f0.scale[0] / 2.0;
-            m.y0 += f0.scale[1] / 2.0;
-            m.x1 += f1.scale[0] / 2.0;
-            m.y1 += f1.scale[1] / 2.0;
-        }
-        Ok(matches)
+        match_mnn_image_frame(&f0, &f1, self.min_cossim).map_err(backend)
     }
 }
