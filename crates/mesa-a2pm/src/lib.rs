@@ -151,24 +151,8 @@ pub fn match_points_in_areas(
             .ok_or_else(|| invalid(index, *box0, image0))?;
         let crop1 = plan_crop(*box1, image1.size(), &config.crop)
             .ok_or_else(|| invalid(index, *box1, image1))?;
-        let pixels0 = cut_crop(image0, &crop0);
-        let pixels1 = cut_crop(image1, &crop1);
-        let in_crops = matcher
-            .match_pair(&pixels0, &pixels1)
-            .map_err(|source| A2pmError::Matcher { index, source })?;
-        let correspondences = in_crops
-            .iter()
-            .map(|c| {
-                let (x0, y0) = crop0.image_from_crop.apply_f32(c.x0, c.y0);
-                let (x1, y1) = crop1.image_from_crop.apply_f32(c.x1, c.y1);
-                Correspondence {
-                    x0,
-                    y0,
-                    x1,
-                    y1,
-                    score: c.score,
-                }
-            })
+        let correspondences = match_crops(image0, image1, &crop0, &crop1, matcher, index)?
+            .into_iter()
             .filter(|c| {
                 !config.reject_outside_area
                     || (contains(box0, c.x0, c.y0) && contains(box1, c.x1, c.y1))
@@ -201,25 +185,7 @@ pub fn match_points_in_areas(
             .ok_or_else(|| invalid(index, image0.size().full_box(), image0))?;
         let crop1 = plan_crop(image1.size().full_box(), image1.size(), &whole)
             .ok_or_else(|| invalid(index, image1.size().full_box(), image1))?;
-        let in_crops = matcher
-            .match_pair(&cut_crop(image0, &crop0), &cut_crop(image1, &crop1))
-            .map_err(|source| A2pmError::Matcher { index, source })?;
-        Some(
-            in_crops
-                .iter()
-                .map(|c| {
-                    let (x0, y0) = crop0.image_from_crop.apply_f32(c.x0, c.y0);
-                    let (x1, y1) = crop1.image_from_crop.apply_f32(c.x1, c.y1);
-                    Correspondence {
-                        x0,
-                        y0,
-                        x1,
-                        y1,
-                        score: c.score,
-                    }
-                })
-                .collect::<Vec<_>>(),
-        )
+        Some(match_crops(image0, image1, &crop0, &crop1, matcher, index)?)
     } else {
         None
     };
@@ -256,6 +222,35 @@ pub fn match_points_in_areas(
         rejected_areas,
         merged,
     })
+}
+
+/// Cuts both crops, runs the matcher on them and maps its crop-frame correspondences to the
+/// image frames with each crop's `image_from_crop`.
+fn match_crops(
+    image0: &RgbImage,
+    image1: &RgbImage,
+    crop0: &AreaCrop,
+    crop1: &AreaCrop,
+    matcher: &mut dyn PointMatcher,
+    index: usize,
+) -> Result<Vec<Correspondence>, A2pmError> {
+    let in_crops = matcher
+        .match_pair(&cut_crop(image0, crop0), &cut_crop(image1, crop1))
+        .map_err(|source| A2pmError::Matcher { index, source })?;
+    Ok(in_crops
+        .iter()
+        .map(|c| {
+            let (x0, y0) = crop0.image_from_crop.apply_f32(c.x0, c.y0);
+            let (x1, y1) = crop1.image_from_crop.apply_f32(c.x1, c.y1);
+            Correspondence {
+                x0,
+                y0,
+                x1,
+                y1,
+                score: c.score,
+            }
+        })
+        .collect())
 }
 
 /// Cell size of the cover ratio that decides global collection.
