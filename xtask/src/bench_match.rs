@@ -146,16 +146,7 @@ pub fn run(args: Args) -> Result<u8> {
         println!("bench match: running setup first");
         setup::ensure(&setup::Args::default())?;
     }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-    let status = Command::new(cargo)
-        .args(["build", "--release", "-p", "mesa-cli"])
-        .current_dir(paths::root())
-        .status()
-        .context("cannot start cargo build")?;
-    if !status.success() {
-        bail!("building mesa failed");
-    }
-    let mesa = paths::root().join("target").join("release").join("mesa");
+    let mesa = paths::build_mesa(false)?;
     std::fs::create_dir_all(&args.out)?;
     let (pair_name, image0, image1) = bench_pair(&args)?;
 

@@ -50,16 +50,7 @@ pub fn run(args: Args) -> Result<u8> {
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
 
     println!("demo: building the mesa binary (release)");
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-    let status = Command::new(cargo)
-        .args(["build", "--release", "--quiet", "-p", "mesa-cli"])
-        .current_dir(paths::root())
-        .status()
-        .context("cannot start cargo build")?;
-    if !status.success() {
-        bail!("building mesa failed ({status})");
-    }
-    let mesa = paths::root().join("target").join("release").join("mesa");
+    let mesa = paths::build_mesa(true)?;
 
     let synthetic = args.images.is_empty();
     let images: Vec<PathBuf> = if synthetic {

@@ -32,3 +32,21 @@ pub fn libtorch_link() -> PathBuf {
 pub fn weights_dir() -> PathBuf {
     root().join("weights")
 }
+
+/// Builds the release `mesa` binary (`cargo build --release -p mesa-cli`) and returns its path.
+pub fn build_mesa(quiet: bool) -> anyhow::Result<PathBuf> {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    let mut cmd = std::process::Command::new(cargo);
+    cmd.args(["build", "--release", "-p", "mesa-cli"]);
+    if quiet {
+        cmd.arg("--quiet");
+    }
+    let status = cmd
+        .current_dir(root())
+        .status()
+        .map_err(|e| anyhow::anyhow!("cannot start cargo build: {e}"))?;
+    if !status.success() {
+        anyhow::bail!("building mesa failed ({status})");
+    }
+    Ok(root().join("target").join("release").join("mesa"))
+}
