@@ -403,12 +403,3 @@ pub fn figures(pairs: &[EvalAreaPair], raw: &[f32], calibration: &Calibration) -
         ),
     }
 }
-
-/// Labels for calibration fitting: overlap > 30 % → true, < 5 % → false, ambiguous excluded.
-pub fn calibration_set(raw: &[f32], overlap: &[f32]) -> (Vec<f32>, Vec<bool>) {
-    raw.iter()
-        .zip(overlap)
-        .filter(|(_, &o)| !(0.05..=0.3).contains(&o))
-        .map(|(&s, &o)| (s, o > 0.3))
-        .unzip()
-}
