@@ -44,7 +44,7 @@ pub struct CropArgs {
     #[arg(long, default_value = "arpm")]
     pub mode: String,
     /// Spread ratio about the box centre.
-    #[arg(long, default_value_t = 1.2)]
+    #[arg(long, default_value_t = 1.2, allow_negative_numbers = true)]
     pub spread: f32,
 }
 

@@ -152,6 +152,24 @@ fn bad_inputs_exit_2_and_name_the_problem() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("640x480"));
+    // Bad mode and spread.
+    for (flag, value, needle) in [
+        ("--mode", "square", "--mode square: expected arpm or oar"),
+        ("--spread", "-1", "--spread -1: must be a positive number"),
+    ] {
+        let o = Command::new(env!("CARGO_BIN_EXE_mesa"))
+            .arg("crop")
+            .arg(&matches)
+            .arg("--out-dir")
+            .arg(&out)
+            .arg(flag)
+            .arg(value)
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{flag} {value}: {err}");
+    }
     // Bad crop size.
     let o = mesa(&[
         Path::new("crop"),

@@ -346,25 +346,14 @@ fn torchscript_matcher_plug_in_and_global_collection() {
             .iter()
             .map(|x| x.as_f64().unwrap())
             .collect();
-        let inside = areas.iter().any(|m| {
-            let b0: Vec<f64> = m["box0"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
-            let b1: Vec<f64> = m["box1"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .map(|x| x.as_f64().unwrap())
-                .collect();
+        let inside = boxes(&v, false).iter().any(|b| {
+            let (b0, b1) = (&b[..4], &b[4..]);
             let grow = |b: &[f64]| {
                 let s = (b[2] - b[0]).max(b[3] - b[1]) * 0.6 + 1.0;
                 let (cx, cy) = ((b[0] + b[2]) / 2.0, (b[1] + b[3]) / 2.0);
                 [cx - s, cy - s, cx + s, cy + s]
             };
-            let (g0, g1) = (grow(&b0), grow(&b1));
+            let (g0, g1) = (grow(b0), grow(b1));
             c[0] >= g0[0]
                 && c[0] <= g0[2]
                 && c[1] >= g0[1]
@@ -412,4 +401,32 @@ fn torchscript_matcher_plug_in_and_global_collection() {
         .unwrap();
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/m.pt"));
+
+    // An unknown matcher and a gate outside [0, 1] are usage errors naming the value.
+    for (args, needle) in [
+        (
+            vec!["--points", "--matcher", "loftr"],
+            "--matcher loftr: expected `xfeat` or `torchscript:PATH`",
+        ),
+        (
+            vec!["--similarity", "learned", "--gate-coverage", "1.5"],
+            "--gate-coverage 1.5: must lie in [0, 1]",
+        ),
+    ] {
+        let o = mesa()
+            .arg("match")
+            .args([&a, &b])
+            .arg("--masks0")
+            .arg(&ma)
+            .arg("--masks1")
+            .arg(&mb)
+            .args(&args)
+            .arg("--out")
+            .arg(d.join("bad.json"))
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
 }
