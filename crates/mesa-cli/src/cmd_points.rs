@@ -21,9 +21,9 @@ pub struct Args {
     #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
     pub min_cossim: f32,
     /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in each image's frame
-    /// (pixel i covers [i, i+1), as `mesa match --points`; the package's pixel-centre keypoints
-    /// + half a pixel), "stats": {"timings_ms": {"features", "matching", "total"}} (model
-    /// loading excluded)}.
+    /// (pixel i covers [i, i+1), as `mesa match --points`: the package's pixel-centre keypoints
+    /// shifted by half a pixel), "stats": {"timings_ms": {"features", "matching", "total"}}
+    /// (model loading excluded)}.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
