@@ -315,10 +315,9 @@ fn missing_weights_name_the_file() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
-#[test]
-fn save_load_round_trip_gives_identical_scores() {
-    tch::manual_seed(9);
-    let card = mesa_similarity::model::blank_card(
+/// A card for a small untrained head on the random-projection backbone (64 px areas, d = 16).
+fn tiny_card() -> mesa_similarity::model::ModelCard {
+    mesa_similarity::model::blank_card(
         "random-projection",
         AreaImageConfig {
             area_px: 64,
@@ -329,7 +328,13 @@ fn save_load_round_trip_gives_identical_scores() {
             n_heads: 2,
             ..Default::default()
         },
-    );
+    )
+}
+
+#[test]
+fn save_load_round_trip_gives_identical_scores() {
+    tch::manual_seed(9);
+    let card = tiny_card();
     let model = LearnedModel::new(card, Device::Cpu);
     let dir = std::env::temp_dir().join(format!("mesa-sim-rt-{}", std::process::id()));
     model.save(&dir).unwrap();
@@ -444,18 +449,7 @@ fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
 #[test]
 fn learned_cascade_scores_only_each_areas_best_coverage_candidates_with_the_head() {
     tch::manual_seed(5);
-    let card = mesa_similarity::model::blank_card(
-        "random-projection",
-        AreaImageConfig {
-            area_px: 64,
-            spread: 1.0,
-        },
-        mesa_similarity::HeadConfig {
-            d_model: 16,
-            n_heads: 2,
-            ..Default::default()
-        },
-    );
+    let card = tiny_card();
     let model = Arc::new(LearnedModel::new(card, Device::Cpu));
     let img = texture(21, 192, 128);
     let bb = RandomProjectionBackbone::new(3, 64);
