@@ -180,7 +180,7 @@ fn block(w: &WeightStore, prefix: &str, spec: &Spec) -> Result<Vec<BasicLayer>, 
 
 impl XFeatModel {
     /// Loads the network from a safetensors file (converted by
-    /// `tools/convert_xfeat_weights.py`); every tensor's name and shape is checked.
+    /// `tools/convert_weights.py`); every tensor's name and shape is checked.
     pub fn load(path: &Path, device: Device, mode: BatchNormMode) -> Result<Self, XFeatError> {
         let w = WeightStore::open(path, device)?;
         let mut m = Self {
