@@ -28,7 +28,8 @@ use crate::{paths, setup};
 /// Arguments of `cargo xtask eval`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Set: oxford-boat, oxford-graf, rgbd-kinect, synthetic, all (area matching), or
+    /// Set: oxford-boat, oxford-graf, rgbd-kinect, scannet-scene0002, scannet-wide, synthetic,
+    /// all (every one of them), scannet / homography / pairs (user sets under --root), or
     /// similarity (similarity-only evaluation of the shipped model).
     pub set: String,
     /// Folder holding the real sets (default: $MESA_DATA_DIR).
@@ -64,6 +65,13 @@ pub struct Args {
     /// Skip the point half (plain XFeat vs MESA+XFeat: MMA, pose AUC).
     #[arg(long)]
     pub no_points: bool,
+    /// Segmenter of `mesa batch` for images without masks (`sam` or `builtin`; default: as
+    /// `mesa`, SAM when its weights are installed).
+    #[arg(long)]
+    pub segmenter: Option<String>,
+    /// Point matcher of MESA's A2PM (`mesa batch --matcher`: xfeat-lighterglue, xfeat).
+    #[arg(long, default_value = "xfeat-lighterglue")]
+    pub point_matcher: String,
     /// Extra arguments for `mesa batch` (after `--`).
     #[arg(last = true)]
     pub mesa_args: Vec<String>,
@@ -158,6 +166,13 @@ fn real_items(set: &str, root: &Path, args: &Args) -> Result<Vec<EvalItem>> {
             v
         }
         "scannet-scene0002" => return scannet_items(&dir),
+        "scannet-wide" => mesa_eval::datasets::load_superglue_pairs(
+            &args
+                .pairs
+                .clone()
+                .unwrap_or_else(|| dir.join("pairs_with_gt.txt")),
+            &dir,
+        )?,
         other => bail!("unknown set {other:?}"),
     };
     pairs
@@ -378,10 +393,15 @@ fn run_backend(
         .args(["--similarity", similarity, "--features", &args.features])
         .args(["--jobs", &args.jobs.to_string()])
         .args(if args.no_points {
-            &[][..]
+            vec![]
         } else {
-            &["--points"][..]
+            vec!["--points", "--matcher", args.point_matcher.as_str()]
         })
+        .args(
+            args.segmenter
+                .iter()
+                .flat_map(|s| ["--segmenter", s.as_str()]),
+        )
         .args(&args.mesa_args)
         .status()
         .with_context(|| format!("starting {}", mesa.display()))?;
@@ -589,6 +609,7 @@ pub fn run(args: Args) -> Result<u8> {
             "oxford-graf",
             "rgbd-kinect",
             "scannet-scene0002",
+            "scannet-wide",
             "synthetic",
         ],
         s => vec![s],
@@ -656,12 +677,21 @@ pub fn run(args: Args) -> Result<u8> {
                     )
                 })
                 .collect();
-            let mut methods = vec![(
-                "XFeat (full image)".to_string(),
-                eval_points::run_plain(&mesa, &pairs, &out)?,
-            )];
+            let mut methods = vec![
+                (
+                    "XFeat MNN (full image)".to_string(),
+                    eval_points::run_plain(&mesa, &pairs, &out, "mnn")?,
+                ),
+                (
+                    "XFeat+LighterGlue (full image)".to_string(),
+                    eval_points::run_plain(&mesa, &pairs, &out, "lighterglue")?,
+                ),
+            ];
             for r in &runs {
-                methods.push((format!("MESA+XFeat ({})", r.similarity), r.points.clone()));
+                methods.push((
+                    format!("MESA+{} ({})", args.point_matcher, r.similarity),
+                    r.points.clone(),
+                ));
             }
             let (t, pv) = eval_points::table(&methods);
             text.push_str(&t);

@@ -100,9 +100,15 @@ pub type PlainPair<'a> = (
     Option<&'a PoseGt>,
 );
 
-/// Runs `mesa points` on every pair (`--top-k` as `mesa points`' default) and scores it.
-pub fn run_plain(mesa: &Path, pairs: &[PlainPair<'_>], out: &Path) -> Result<Vec<PointPair>> {
-    let dir = out.join("plain-xfeat");
+/// Runs `mesa points --matcher MATCHER` on every pair (`--top-k` as `mesa points`' default) and
+/// scores it.
+pub fn run_plain(
+    mesa: &Path,
+    pairs: &[PlainPair<'_>],
+    out: &Path,
+    matcher: &str,
+) -> Result<Vec<PointPair>> {
+    let dir = out.join(format!("plain-xfeat-{matcher}"));
     std::fs::create_dir_all(&dir)?;
     let mut results = Vec::new();
     for (i, (name, image0, image1, gt, pose)) in pairs.iter().enumerate() {
@@ -110,6 +116,7 @@ pub fn run_plain(mesa: &Path, pairs: &[PlainPair<'_>], out: &Path) -> Result<Vec
         let t = Instant::now();
         let status = Command::new(mesa)
             .arg("points")
+            .args(["--matcher", matcher])
             .arg(image0)
             .arg(image1)
             .arg("--out")

@@ -6,7 +6,8 @@
 //! `DIR/pair_<line>.json`, so a kill loses nothing that was finished and `--resume` skips every
 //! pair whose file exists. A pair that fails is reported (which pair, why) and skipped; the run
 //! goes on and exits 2 at the end when any pair failed. `DIR/batch_summary.json` lists the done,
-//! skipped and failed pairs.
+//! skipped and failed pairs. Images without masks are segmented once each: their masks are kept
+//! in `DIR/masks/` under the image file's content hash (and reused by `--resume`).
 
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -187,7 +188,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for _ in 0..jobs {
             scope.spawn(|| {
                 let mut pipeline = match Pipeline::new(&args.options) {
-                    Ok(p) => p,
+                    Ok(p) => p.with_mask_cache(args.out_dir.join("masks")),
                     Err(e) => {
                         if let Ok(mut slot) = setup_error.lock() {
                             slot.get_or_insert(e);

@@ -5,17 +5,17 @@ use std::sync::Arc;
 
 use anyhow::Context;
 use mesa::{A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, PairAreaMatches, SimilarityFactory};
-use mesa_core::{AreaSimilarity, CoreError, Masks, PointMatcher, RgbImage, Size};
+use mesa_core::{AreaSimilarity, CoreError, Masks, PointMatcher, RgbImage, Segment, Size};
 use mesa_masks::{viz, LoadOptions};
-use mesa_segment::{Segmenter, SegmenterConfig};
 use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
     CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedModel,
-    LearnedSimilarity, ModelCard,
+    LearnedSimilarity, MatchShareConfig, MatchShareSimilarity, ModelCard, PointMatchEvidence,
 };
 use serde::Serialize;
 use tch::Device;
 
+use crate::segmenters::SegmenterOptions;
 use crate::Internal;
 
 /// Similarity backends.
@@ -27,6 +27,9 @@ pub enum SimilarityKind {
     Coverage,
     /// Cosine of pooled area descriptors (DesSim ablation).
     Descriptor,
+    /// Training-free share of whole-image XFeat + LighterGlue matches that link the two areas
+    /// (holds on wide baselines, where patch matches vanish).
+    Lighterglue,
 }
 
 /// Feature modes of the similarity backends.
@@ -101,6 +104,17 @@ pub struct MatchOptions {
     /// (0 = the head scores every pair through the gate).
     #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_HEAD_TOP_K)]
     pub head_top_k: usize,
+    /// `--similarity lighterglue`: XFeat keypoints per graph-frame image for the LighterGlue
+    /// pass.
+    #[arg(long, default_value_t = DEFAULT_EVIDENCE_TOP_K,
+          value_parser = clap::value_parser!(u32).range(1..=16384))]
+    pub evidence_top_k: u32,
+    /// `--similarity lighterglue`: pseudo-count κ of the match share (match-weight units).
+    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_MATCH_SHARE_KAPPA)]
+    pub kappa: f32,
+    /// Segmenter for images without masks.
+    #[command(flatten)]
+    pub segmentation: SegmenterOptions,
     /// Compute device.
     #[arg(long, value_enum, default_value = "auto")]
     pub device: DeviceKind,
@@ -110,10 +124,10 @@ pub struct MatchOptions {
     /// Keypoints per crop for --points.
     #[arg(long, default_value_t = 2048)]
     pub top_k: usize,
-    /// With --points: the point matcher inside the crops: `xfeat` (built in) or
-    /// `torchscript:PATH` (a TorchScript module `forward(image0, image1) -> (N, 4|5)`, see
-    /// docs/a2pm.md).
-    #[arg(long, default_value = "xfeat")]
+    /// With --points: the point matcher inside the crops: `xfeat-lighterglue` (XFeat keypoints
+    /// matched by LighterGlue), `xfeat` (XFeat mutual nearest neighbours) or `torchscript:PATH`
+    /// (a TorchScript module `forward(image0, image1) -> (N, 4|5)`, see docs/a2pm.md).
+    #[arg(long, default_value = "xfeat-lighterglue")]
     pub matcher: String,
     /// With --points: also match the whole images when the matched areas cover less than this
     /// share of either image (global match collection, design §8; 0 = never).
@@ -138,9 +152,6 @@ pub struct Args {
     /// Masks of the second image.
     #[arg(long, requires = "masks0")]
     pub masks1: Option<PathBuf>,
-    /// Segment with the built-in segmenter (the default when no masks are given).
-    #[arg(long, value_parser = ["builtin"], conflicts_with = "masks0")]
-    pub segmenter: Option<String>,
     /// Matcher options.
     #[command(flatten)]
     pub options: MatchOptions,
@@ -197,13 +208,44 @@ pub fn default_model_dir() -> PathBuf {
         .unwrap_or_else(|| root.join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR))
 }
 
+/// Default `--evidence-top-k`.
+pub const DEFAULT_EVIDENCE_TOP_K: u32 = 2048;
+
 /// The backend the card says scores best (`best_backend`), else coverage.
 fn default_similarity(card: &ModelCard) -> SimilarityKind {
     match card.best_backend.as_str() {
         "learned" => SimilarityKind::Learned,
         "descriptor" => SimilarityKind::Descriptor,
+        "lighterglue" => SimilarityKind::Lighterglue,
         _ => SimilarityKind::Coverage,
     }
+}
+
+/// The point matcher named by `--matcher`.
+pub fn point_matcher(
+    name: &str,
+    top_k: usize,
+    dev: Device,
+) -> anyhow::Result<Box<dyn PointMatcher>> {
+    Ok(match name.strip_prefix("torchscript:") {
+        Some(path) => Box::new(
+            mesa_xfeat::TorchScriptMatcher::load(Path::new(path), dev)
+                .with_context(|| format!("--matcher {name}"))?,
+        ),
+        None if name == "xfeat" => {
+            let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);
+            m.top_k = top_k;
+            Box::new(m)
+        }
+        None if name == "xfeat-lighterglue" => {
+            let mut m = mesa_lightglue::XFeatLighterGlue::load(None, None, dev)?;
+            m.top_k = top_k;
+            Box::new(m)
+        }
+        None => anyhow::bail!(
+            "--matcher {name}: expected `xfeat-lighterglue`, `xfeat` or `torchscript:PATH`"
+        ),
+    })
 }
 
 fn device(kind: DeviceKind) -> anyhow::Result<Device> {
@@ -242,10 +284,42 @@ pub fn similarity_factory(
     dev: Device,
     mode: FeatureMode,
     graph_frame: Size,
-    (gate_coverage, head_top_k): (f32, usize),
+    options: &MatchOptions,
 ) -> anyhow::Result<SimilarityFactory> {
+    let (gate_coverage, head_top_k) = (options.gate_coverage, options.head_top_k);
     if !(0.0..=1.0).contains(&gate_coverage) {
         anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
+    }
+    if kind == SimilarityKind::Lighterglue {
+        let config = MatchShareConfig {
+            kappa: options.kappa,
+            calibration: card.matcher_calibration_for("lighterglue"),
+        };
+        config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("--kappa {}: {e}", options.kappa))?;
+        let mut matcher = mesa_lightglue::XFeatLighterGlue::load(None, None, dev)?;
+        matcher.top_k = options.evidence_top_k as usize;
+        matcher.warm_up(graph_frame)?;
+        let matcher = Arc::new(matcher);
+        return Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+            let backend = |message: String| CoreError::Backend {
+                backend: "lighterglue".into(),
+                message,
+            };
+            let m = matcher
+                .match_images(i0, i1)
+                .map_err(|e| backend(e.to_string()))?;
+            let evidence = PointMatchEvidence::new(
+                m.iter().map(|c| [c.x0, c.y0]).collect(),
+                m.iter().map(|c| [c.x1, c.y1]).collect(),
+                m.iter().map(|c| c.score.clamp(0.0, 1.0)).collect(),
+            )
+            .map_err(|e| backend(e.to_string()))?;
+            let s = MatchShareSimilarity::new(evidence, config, "lighterglue")
+                .map_err(|e| backend(e.to_string()))?;
+            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+        }));
     }
     // Every backend's calibration (raw score → [0, 1] with true ≈ 1, false ≈ 0) is fitted on
     // validation pairs and stored in the model card.
@@ -286,6 +360,7 @@ pub fn similarity_factory(
                 .map_err(backend)?;
             Ok(Box::new(s) as Box<dyn AreaSimilarity>)
         }),
+        SimilarityKind::Lighterglue => unreachable!("handled above"),
         SimilarityKind::Descriptor => Box::new(move |i0: &RgbImage, i1: &RgbImage| {
             let s = DescriptorSimilarity::new(
                 Arc::clone(&backbone),
@@ -327,6 +402,9 @@ pub struct Pipeline {
     frame: Size,
     kind: SimilarityKind,
     points: Option<Box<dyn PointMatcher>>,
+    segmenter: Box<dyn Segment>,
+    segmenter_tag: String,
+    mask_cache: Option<PathBuf>,
     global_collect: f32,
     geo_filter: bool,
 }
@@ -362,40 +440,22 @@ impl Pipeline {
             Some(Features::PerArea) => FeatureMode::PerArea,
             None => card.best_feature_mode,
         };
-        let factory = similarity_factory(
-            kind,
-            &model_dir,
-            &card,
-            dev,
-            mode,
-            frame,
-            (options.gate_coverage, options.head_top_k),
-        )?;
+        let factory = similarity_factory(kind, &model_dir, &card, dev, mode, frame, options)?;
         let matcher = AreaMatcher::new(config, factory)?;
-        let points: Option<Box<dyn PointMatcher>> = if options.points {
-            Some(match options.matcher.strip_prefix("torchscript:") {
-                Some(path) => Box::new(
-                    mesa_xfeat::TorchScriptMatcher::load(Path::new(path), dev)
-                        .with_context(|| format!("--matcher {}", options.matcher))?,
-                ),
-                None if options.matcher == "xfeat" => {
-                    let mut m = mesa_xfeat::XFeatMatcher::new(mesa_xfeat::XFeat::load(None, dev)?);
-                    m.top_k = options.top_k;
-                    Box::new(m)
-                }
-                None => anyhow::bail!(
-                    "--matcher {}: expected `xfeat` or `torchscript:PATH`",
-                    options.matcher
-                ),
-            })
+        let points = if options.points {
+            Some(point_matcher(&options.matcher, options.top_k, dev)?)
         } else {
             None
         };
+        let segmenter = options.segmentation.load(frame, dev)?;
         Ok(Self {
             matcher,
             frame,
             kind,
             points,
+            segmenter,
+            segmenter_tag: options.segmentation.cache_tag(frame),
+            mask_cache: None,
             global_collect: options.global_collect,
             geo_filter: options.geo_filter,
         })
@@ -417,13 +477,23 @@ impl Pipeline {
                 self.matcher
                     .match_areas(&image0, &image1, &masks0, &masks1)?
             }
-            None => {
-                let seg = Segmenter::new(SegmenterConfig {
-                    graph_frame: self.frame,
-                    ..SegmenterConfig::default()
-                });
+            None if self.mask_cache.is_none() => {
                 self.matcher
-                    .match_areas_segmenting(&image0, &image1, &seg)?
+                    .match_areas_segmenting(&image0, &image1, self.segmenter.as_ref())?
+            }
+            None => {
+                let t = std::time::Instant::now();
+                let masks0 = self.cached_masks(image0_path, &image0)?;
+                let masks1 = self.cached_masks(image1_path, &image1)?;
+                let ms = t.elapsed().as_secs_f64() * 1e3;
+                let mut r = self
+                    .matcher
+                    .match_areas(&image0, &image1, &masks0, &masks1)?;
+                r.stats.timings_ms.insert("segmentation".into(), ms);
+                if let Some(total) = r.stats.timings_ms.get_mut("total") {
+                    *total += ms;
+                }
+                r
             }
         };
         let mut points_info = None;
@@ -498,7 +568,47 @@ impl Pipeline {
             SimilarityKind::Learned => "learned",
             SimilarityKind::Coverage => "coverage",
             SimilarityKind::Descriptor => "descriptor",
+            SimilarityKind::Lighterglue => "lighterglue",
         }
+    }
+
+    /// Keeps each segmented image's masks in `dir` (COCO RLE JSON named by the image file's
+    /// content hash and the segmenter settings), so an image in many pairs is segmented once and
+    /// a resumed batch segments nothing twice.
+    pub fn with_mask_cache(mut self, dir: PathBuf) -> Self {
+        self.mask_cache = Some(dir);
+        self
+    }
+
+    /// The masks of `image` (read from `path`): from the mask cache when there, else segmented
+    /// and stored there.
+    fn cached_masks(&self, path: &Path, image: &RgbImage) -> anyhow::Result<Masks> {
+        let Some(dir) = &self.mask_cache else {
+            return Ok(self.segmenter.segment_image(image)?);
+        };
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        let file = dir.join(format!(
+            "{}-{}.json",
+            crate::content_hash(&bytes),
+            self.segmenter_tag
+        ));
+        if file.is_file() {
+            match load_masks(&file, image, self.frame) {
+                Ok(m) => return Ok(m),
+                Err(e) => tracing::warn!("mask cache {}: {e:#}; segmenting again", file.display()),
+            }
+        }
+        let masks = self
+            .segmenter
+            .segment_image(image)
+            .map_err(|e| anyhow::anyhow!("segmenting {}: {e}", path.display()))?;
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let tmp = file.with_extension(format!("tmp{}", std::process::id()));
+        mesa_masks::write_coco_rle_json(&tmp, &masks)
+            .with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, &file)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), file.display()))?;
+        Ok(masks)
     }
 }
 

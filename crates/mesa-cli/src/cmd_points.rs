@@ -1,4 +1,5 @@
-//! `mesa points`: full-image XFeat point matching (the plain-XFeat baseline).
+//! `mesa points`: full-image XFeat point matching (the plain-XFeat baselines): LighterGlue or
+//! mutual nearest neighbours.
 
 use std::path::PathBuf;
 
@@ -16,7 +17,11 @@ pub struct Args {
     /// Keypoints per image.
     #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K)]
     pub top_k: usize,
-    /// Cosine threshold of the mutual-nearest-neighbour test (≤ 0: off, the package's
+    /// How keypoints are matched: `lighterglue` (XFeat's LighterGlue) or `mnn` (mutual nearest
+    /// neighbours, the package's `match_xfeat`).
+    #[arg(long, value_enum, default_value = "lighterglue")]
+    pub matcher: Matcher,
+    /// `--matcher mnn`: cosine threshold of the mutual-nearest-neighbour test (≤ 0: off, the package's
     /// `match_xfeat` default).
     #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
     pub min_cossim: f32,
@@ -30,8 +35,18 @@ pub struct Args {
     pub net: NetArgs,
 }
 
+/// Point matchers of `mesa points`.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Matcher {
+    /// LighterGlue (LightGlue trained for XFeat).
+    Lighterglue,
+    /// Mutual nearest neighbours of the descriptors.
+    Mnn,
+}
+
 #[derive(Serialize)]
 struct PointsJson {
+    matcher: &'static str,
     correspondences: Vec<[f32; 5]>,
     stats: PointsStats,
 }
@@ -47,13 +62,24 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let img0 = load_rgb(&args.image0)?;
     let img1 = load_rgb(&args.image1)?;
     let xfeat = args.net.load()?;
+    let lighterglue = match args.matcher {
+        Matcher::Lighterglue => Some(mesa_lightglue::LighterGlue::load(None, xfeat.device())?),
+        Matcher::Mnn => None,
+    };
     let started = std::time::Instant::now();
     let f0 = xfeat.detect_and_compute(&img0, args.top_k)?;
     let f1 = xfeat.detect_and_compute(&img1, args.top_k)?;
     let features_ms = started.elapsed().as_secs_f64() * 1e3;
-    let matches = mesa_xfeat::match_mnn_image_frame(&f0, &f1, args.min_cossim)?;
+    let matches = match &lighterglue {
+        Some(lg) => mesa_lightglue::match_features_image_frame(lg, &f0, &f1)?,
+        None => mesa_xfeat::match_mnn_image_frame(&f0, &f1, args.min_cossim)?,
+    };
     let total_ms = started.elapsed().as_secs_f64() * 1e3;
     let json = PointsJson {
+        matcher: match args.matcher {
+            Matcher::Lighterglue => "lighterglue",
+            Matcher::Mnn => "mnn",
+        },
         correspondences: matches
             .iter()
             .map(|m| [m.x0, m.y0, m.x1, m.y1, m.score])

@@ -18,9 +18,18 @@ mod cmd_points;
 mod cmd_segment;
 mod exit;
 #[cfg(feature = "torch")]
+mod segmenters;
+#[cfg(feature = "torch")]
 mod viz_match;
 
 pub use exit::Internal;
+
+/// First 16 hex digits of the SHA-256 of `bytes` (cache keys of image contents).
+pub fn content_hash(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    let digest = sha2::Sha256::digest(bytes);
+    digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
 
 /// MESA area matching (Rust).
 #[derive(Parser, Debug)]
@@ -37,7 +46,8 @@ struct Cli {
 enum Command {
     /// Load a mask file (any supported format), validate it and print a summary.
     Masks(cmd_masks::Args),
-    /// Segment an image with the built-in multi-scale segmenter; writes COCO RLE JSON.
+    /// Segment an image (SAM's automatic mask generator, or the built-in segmenter); writes COCO
+    /// RLE JSON.
     Segment(cmd_segment::Args),
     /// Build the Area Graph of one image.
     Graph(cmd_graph::Args),
@@ -56,7 +66,7 @@ enum Command {
     /// XFeat keypoints and descriptors of one image.
     #[cfg(feature = "torch")]
     Features(cmd_features::Args),
-    /// Full-image XFeat point matching (the plain-XFeat baseline).
+    /// Full-image XFeat point matching, LighterGlue or mutual NN (the plain-XFeat baselines).
     #[cfg(feature = "torch")]
     Points(cmd_points::Args),
 }

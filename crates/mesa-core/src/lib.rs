@@ -23,4 +23,4 @@ pub use error::CoreError;
 pub use frame::{Affine2, Size};
 pub use image::RgbImage;
 pub use mask::{Mask, Masks, PixelBox};
-pub use traits::{AreaImageRef, AreaSimilarity, Correspondence, ImageSide, PointMatcher};
+pub use traits::{AreaImageRef, AreaSimilarity, Correspondence, ImageSide, PointMatcher, Segment};

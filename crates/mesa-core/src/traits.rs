@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::{BoxF, CoreError, RgbImage};
+use crate::{BoxF, CoreError, Masks, RgbImage};
 
 /// Which image of a pair.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -59,4 +59,13 @@ pub trait PointMatcher {
         crop0: &RgbImage,
         crop1: &RgbImage,
     ) -> Result<Vec<Correspondence>, CoreError>;
+}
+
+/// Segments an image into (possibly overlapping) areas: the built-in segmenter, SAM's automatic
+/// mask generator, or any other source of masks.
+pub trait Segment {
+    /// A short name (`builtin`, `sam`, …).
+    fn name(&self) -> &str;
+    /// The masks of `image`, in the segmenter's graph frame (`Masks::frame`).
+    fn segment_image(&self, image: &RgbImage) -> Result<Masks, CoreError>;
 }

@@ -110,6 +110,19 @@ const WEIGHT_BUCKETS_PER_UNIT: f32 = 8.0;
 /// Largest RGB Euclidean distance: 255·√3.
 const MAX_WEIGHT: f32 = 441.673;
 
+impl mesa_core::Segment for Segmenter {
+    fn name(&self) -> &str {
+        "builtin"
+    }
+    fn segment_image(&self, image: &RgbImage) -> Result<Masks, mesa_core::CoreError> {
+        self.segment(image)
+            .map_err(|e| mesa_core::CoreError::Backend {
+                backend: "builtin segmenter".into(),
+                message: e.to_string(),
+            })
+    }
+}
+
 impl Segmenter {
     /// A segmenter with `config`.
     pub fn new(config: SegmenterConfig) -> Self {

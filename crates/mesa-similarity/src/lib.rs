@@ -7,6 +7,8 @@
 //!   self/cross linear attention → per-patch activity σ; Sim = mean(σ⁰)·mean(σ¹).
 //! * [`CoverageSimilarity`]: training-free; mutual-NN patch matches, σ = covered fraction.
 //! * [`DescriptorSimilarity`]: cosine of pooled descriptors (DesSim ablation).
+//! * [`MatchShareSimilarity`]: training-free; share of whole-image point matches (LighterGlue)
+//!   that link the two areas.
 //!
 //! Every backend maps its raw score through a [`Calibration`] (default: the logistic map stored
 //! in the model card). [`data`] and [`geometry`] make training/evaluation pairs; the binary
@@ -28,6 +30,7 @@ pub mod head;
 pub mod metrics;
 pub mod model;
 pub mod patch_matches;
+pub mod point_matches;
 #[cfg(feature = "synth")]
 pub mod synthetic;
 pub mod xfeat;
@@ -42,3 +45,4 @@ pub use calibration::Calibration;
 pub use error::SimilarityError;
 pub use head::{HeadConfig, SimilarityHead};
 pub use model::{LearnedModel, ModelCard};
+pub use point_matches::{MatchShareConfig, MatchShareSimilarity, PointMatchEvidence};

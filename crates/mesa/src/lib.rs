@@ -37,7 +37,7 @@ pub enum MesaError {
     /// The similarity backend could not be prepared.
     #[error("similarity: {0}")]
     Similarity(CoreError),
-    /// The built-in segmenter failed.
+    /// The segmenter failed.
     #[error("segmenting image {image}: {message}")]
     Segment {
         /// 0 or 1.
@@ -147,12 +147,13 @@ impl AreaMatcher {
         self.match_areas_timed(image0, image1, masks0, masks1, None)
     }
 
-    /// Segments both images with the built-in segmenter, then [`Self::match_areas`].
+    /// Segments both images with `segmenter` (the built-in one, SAM, …), then
+    /// [`Self::match_areas`]; the segmentation time is reported as `segmentation`.
     pub fn match_areas_segmenting(
         &self,
         image0: &RgbImage,
         image1: &RgbImage,
-        segmenter: &mesa_segment::Segmenter,
+        segmenter: &dyn mesa_core::Segment,
     ) -> Result<PairAreaMatches, MesaError> {
         let t = Instant::now();
         let masks0 = segment(segmenter, image0, 0)?;
@@ -248,14 +249,18 @@ fn to_image(image_from_graph: &Affine2, box_in_graph: &BoxF, image: Size) -> Box
 }
 
 fn segment(
-    segmenter: &mesa_segment::Segmenter,
+    segmenter: &dyn mesa_core::Segment,
     image: &RgbImage,
     index: usize,
 ) -> Result<Masks, MesaError> {
-    segmenter.segment(image).map_err(|e| MesaError::Segment {
-        image: index,
-        message: e.to_string(),
-    })
+    let _span =
+        tracing::info_span!("segmentation", segmenter = segmenter.name(), image = index).entered();
+    segmenter
+        .segment_image(image)
+        .map_err(|e| MesaError::Segment {
+            image: index,
+            message: e.to_string(),
+        })
 }
 
 /// The image resized (bilinear) to `frame`; a copy when it already has that size.

@@ -1,0 +1,131 @@
+//! XFeat keypoints matched by LighterGlue: the point matcher of `mesa points --matcher
+//! lighterglue`, of A2PM (`mesa match --points --matcher xfeat-lighterglue`) and the evidence
+//! of the `lighterglue` area similarity.
+
+use std::path::Path;
+
+use mesa_core::{CoreError, Correspondence, PointMatcher, RgbImage, Size};
+use mesa_xfeat::{Features, XFeat};
+use tch::Device;
+
+use crate::{LightGlueError, LighterGlue};
+
+/// Keypoints per image of [`XFeatLighterGlue`] (the package's `match_lighterglue` default).
+pub const DEFAULT_TOP_K: usize = 4096;
+
+/// Matches two XFeat feature sets with LighterGlue; correspondences in mesa-core's continuous
+/// image frame (pixel `i` covers `[i, i + 1)`: XFeat's keypoint `x` + `scale / 2`, as
+/// `mesa_xfeat::match_mnn_image_frame`), scored by LighterGlue's match confidence.
+pub fn match_features_image_frame(
+    lighterglue: &LighterGlue,
+    f0: &Features,
+    f1: &Features,
+) -> Result<Vec<Correspondence>, LightGlueError> {
+    let m = lighterglue.match_keypoints(
+        &f0.keypoints,
+        &f0.descriptors,
+        f0.image_size,
+        &f1.keypoints,
+        &f1.descriptors,
+        f1.image_size,
+    )?;
+    let mut c = m.correspondences(&f0.keypoints, &f1.keypoints)?;
+    for m in &mut c {
+        m.x0 += f0.scale[0] / 2.0;
+        m.y0 += f0.scale[1] / 2.0;
+        m.x1 += f1.scale[0] / 2.0;
+        m.y1 += f1.scale[1] / 2.0;
+    }
+    Ok(c)
+}
+
+/// XFeat sparse features + LighterGlue matching (the package's `XFeat.match_lighterglue`).
+#[derive(Debug)]
+pub struct XFeatLighterGlue {
+    xfeat: XFeat,
+    lighterglue: LighterGlue,
+    /// Keypoints per image.
+    pub top_k: usize,
+}
+
+impl XFeatLighterGlue {
+    /// Both models from their weights files (`None`: the default locations) on `device`.
+    pub fn load(
+        xfeat_weights: Option<&Path>,
+        lighterglue_weights: Option<&Path>,
+        device: Device,
+    ) -> Result<Self, LightGlueError> {
+        let xfeat = XFeat::load(xfeat_weights, device)?;
+        Ok(Self::new(
+            xfeat,
+            LighterGlue::load(lighterglue_weights, device)?,
+        ))
+    }
+
+    /// A matcher from loaded models, with [`DEFAULT_TOP_K`] keypoints.
+    pub fn new(xfeat: XFeat, lighterglue: LighterGlue) -> Self {
+        Self {
+            xfeat,
+            lighterglue,
+            top_k: DEFAULT_TOP_K,
+        }
+    }
+
+    /// The keypoint network.
+    pub fn xfeat(&self) -> &XFeat {
+        &self.xfeat
+    }
+
+    /// The matcher network.
+    pub fn lighterglue(&self) -> &LighterGlue {
+        &self.lighterglue
+    }
+
+    /// Runs both networks once on a textured image of `size` (a fixed pattern, so both find
+    /// keypoints), so libtorch's one-time set-up is not charged to the first real pair.
+    pub fn warm_up(&self, size: Size) -> Result<(), LightGlueError> {
+        let w = size.width.max(32);
+        let h = size.height.max(32);
+        let pixels = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .flat_map(|(x, y)| {
+                let v = ((x.wrapping_mul(7) ^ y.wrapping_mul(13)) ^ (x / 5 * y / 3)) as u8;
+                [v, v, v]
+            })
+            .collect();
+        let image = RgbImage::from_raw(w, h, pixels)
+            .map_err(|e| LightGlueError::Input(format!("warm-up image: {e}")))?;
+        self.match_images(&image, &image).map(|_| ())
+    }
+
+    /// Detects up to [`Self::top_k`] keypoints in each image and matches them; correspondences
+    /// in each image's continuous frame.
+    pub fn match_images(
+        &self,
+        image0: &RgbImage,
+        image1: &RgbImage,
+    ) -> Result<Vec<Correspondence>, LightGlueError> {
+        let _span = tracing::info_span!("xfeat_lighterglue", top_k = self.top_k).entered();
+        let f0 = self.xfeat.detect_and_compute(image0, self.top_k)?;
+        let f1 = self.xfeat.detect_and_compute(image1, self.top_k)?;
+        match_features_image_frame(&self.lighterglue, &f0, &f1)
+    }
+}
+
+impl PointMatcher for XFeatLighterGlue {
+    fn name(&self) -> &str {
+        "xfeat-lighterglue"
+    }
+
+    fn match_pair(
+        &mut self,
+        crop0: &RgbImage,
+        crop1: &RgbImage,
+    ) -> Result<Vec<Correspondence>, CoreError> {
+        self.match_images(crop0, crop1)
+            .map_err(|e| CoreError::Backend {
+                backend: "xfeat-lighterglue".into(),
+                message: e.to_string(),
+            })
+    }
+}

@@ -1,0 +1,71 @@
+//! MobileSAM on a 640×480 image, 2 CPU threads: encoder, decoder per 64 points, automatic
+//! generation on a 16×16 grid; the 32×32 grid (SAM's default, ~20–60 s per run) too when
+//! `MESA_SAM_BENCH_FULL=1`. Peak memory: `cargo run -p mesa-sam --release --example
+//! sam_profile`.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use mesa_core::RgbImage;
+use mesa_sam::{resolve_weights_path, AmgOptions, AutomaticMaskGenerator, MaskOutput, MobileSam};
+use tch::{Device, Kind, Tensor};
+
+fn scene(w: u32, h: u32) -> RgbImage {
+    let mut img = RgbImage::black(w, h);
+    for (i, px) in img.as_raw_mut().chunks_exact_mut(3).enumerate() {
+        let (x, y) = (i as u32 % w, i as u32 / w);
+        let rect = x > w / 8 && x < w / 2 && y > h / 5 && y < h * 3 / 4;
+        let (dx, dy) = (x as f32 - 0.7 * w as f32, y as f32 - 0.45 * h as f32);
+        let disk = dx * dx + dy * dy < (0.2 * h as f32).powi(2);
+        let v = if rect {
+            [220, 40, 30]
+        } else if disk {
+            [30, 60, 220]
+        } else {
+            [(40 + 60 * x / w) as u8, (90 + 40 * y / h) as u8, 150]
+        };
+        px.copy_from_slice(&v);
+    }
+    img
+}
+
+fn bench(c: &mut Criterion) {
+    if !resolve_weights_path(None).exists() {
+        eprintln!("SKIPPED: MobileSAM weights missing (run `cargo xtask setup`)");
+        return;
+    }
+    mesa_sam::set_cpu_threads(2);
+    let sam = MobileSam::load(None, Device::Cpu).expect("weights");
+    let img = scene(640, 480);
+    let mut g = c.benchmark_group("mobile_sam_640x480_2threads");
+    g.sample_size(10);
+    g.bench_function("encoder", |b| b.iter(|| sam.encode(&img).unwrap()));
+    let emb = sam.encode(&img).unwrap();
+    let pts: Vec<f64> = (0..64)
+        .flat_map(|k| [(k * 16 % 1024) as f64, (k * 12 % 768) as f64])
+        .collect();
+    let coords = Tensor::from_slice(&pts).view([64, 1, 2]);
+    let labels = Tensor::ones([64, 1], (Kind::Int64, Device::Cpu));
+    g.bench_function("decoder_64_points", |b| {
+        b.iter(|| {
+            sam.decode(&emb, Some((&coords, &labels)), None, MaskOutput::Multi)
+                .unwrap()
+        })
+    });
+    let mut grids = vec![16];
+    if std::env::var_os("MESA_SAM_BENCH_FULL").is_some() {
+        grids.push(32);
+    }
+    for n in grids {
+        let opts = AmgOptions {
+            points_per_side: n,
+            ..Default::default()
+        };
+        let gen = AutomaticMaskGenerator::new(&sam, opts);
+        g.bench_function(format!("amg_{n}x{n}"), |b| {
+            b.iter(|| gen.generate(&img).unwrap())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench);
+criterion_main!(benches);

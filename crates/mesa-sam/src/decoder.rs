@@ -1,0 +1,649 @@
+//! SAM's prompt encoder (`modeling/prompt_encoder.py`) and mask decoder
+//! (`modeling/mask_decoder.py`, `modeling/transformer.py`).
+//!
+//! The decoder runs a batch of prompts against one image embedding. The image side of the first
+//! two-way block is the same for every prompt, so it is computed once and broadcast (the
+//! reference repeats the embedding per prompt); the result is the same up to float rounding.
+
+use std::f64::consts::PI;
+
+use tch::{Device, Kind, Tensor};
+
+use crate::encoder::{EMBED_DIM, EMBED_SIZE, IMAGE_SIZE};
+use crate::nn::{LayerNorm, Linear, LN2D_EPS};
+use crate::weights::WeightStore;
+use crate::SamError;
+
+/// Number of mask tokens: the single-mask token and the three multimask tokens.
+pub const NUM_MASK_TOKENS: i64 = 4;
+const NUM_HEADS: i64 = 8;
+const MLP_DIM: i64 = 2048;
+const DOWNSAMPLE: i64 = 2;
+/// Prompts upscaled at once (bounds the decoder's peak memory, ~12 MB per prompt).
+const UPSCALE_CHUNK: i64 = 16;
+
+/// SAM's prompt encoder for points and boxes (mask prompts are not supported).
+#[derive(Debug)]
+pub struct PromptEncoder {
+    /// `positional_encoding_gaussian_matrix`: `(2, 128)`.
+    gaussian: Tensor,
+    point_embeddings: [Tensor; 4],
+    not_a_point: Tensor,
+    no_mask: Tensor,
+    dense_pe: Tensor,
+}
+
+impl PromptEncoder {
+    pub(crate) fn load(w: &WeightStore) -> Result<Self, SamError> {
+        let p = "prompt_encoder";
+        let gaussian = w.get(
+            &format!("{p}.pe_layer.positional_encoding_gaussian_matrix"),
+            &[2, EMBED_DIM / 2],
+        )?;
+        let pe = |i: usize| w.get(&format!("{p}.point_embeddings.{i}.weight"), &[1, EMBED_DIM]);
+        let mut me = Self {
+            point_embeddings: [pe(0)?, pe(1)?, pe(2)?, pe(3)?],
+            not_a_point: w.get(&format!("{p}.not_a_point_embed.weight"), &[1, EMBED_DIM])?,
+            no_mask: w.get(&format!("{p}.no_mask_embed.weight"), &[1, EMBED_DIM])?,
+            dense_pe: Tensor::zeros([1], (Kind::Float, gaussian.device())),
+            gaussian,
+        };
+        me.dense_pe = me.make_dense_pe()?;
+        Ok(me)
+    }
+
+    /// Random-Fourier encoding of coordinates normalised to [0, 1]: `(..., 2)` → `(..., 256)`.
+    fn pe_encoding(&self, coords: &Tensor) -> Result<Tensor, SamError> {
+        let c = coords
+            .f_to_kind(Kind::Float)?
+            .f_mul_scalar(2.0)?
+            .f_sub_scalar(1.0)?;
+        let c = c.f_matmul(&self.gaussian)?.f_mul_scalar(2.0 * PI)?;
+        Ok(Tensor::f_cat(&[c.f_sin()?, c.f_cos()?], -1)?)
+    }
+
+    fn make_dense_pe(&self) -> Result<Tensor, SamError> {
+        let n = EMBED_SIZE;
+        let dev = self.gaussian.device();
+        let grid = Tensor::f_ones([n, n], (Kind::Float, dev))?;
+        let y = grid
+            .f_cumsum(0, None::<Kind>)?
+            .f_sub_scalar(0.5)?
+            .f_div_scalar(n as f64)?;
+        let x = grid
+            .f_cumsum(1, None::<Kind>)?
+            .f_sub_scalar(0.5)?
+            .f_div_scalar(n as f64)?;
+        let pe = self.pe_encoding(&Tensor::f_stack(&[x, y], -1)?)?;
+        Ok(pe.f_permute([2, 0, 1])?.f_unsqueeze(0)?.f_contiguous()?)
+    }
+
+    /// The positional encoding of the embedding grid, `(1, 256, 64, 64)` (`get_dense_pe`).
+    pub fn dense_pe(&self) -> &Tensor {
+        &self.dense_pe
+    }
+
+    /// Sparse embeddings `(B, N, 256)` of point prompts and/or boxes, in the encoder's input
+    /// frame (1024² pixels).
+    ///
+    /// * `points`: coordinates `(B, N, 2)` (x, y; any float kind) and labels `(B, N)` (1
+    ///   foreground, 0 background, −1 padding); a padding point is appended when there is no box.
+    /// * `boxes`: `(B, 4)` XYXY.
+    pub fn embed(
+        &self,
+        points: Option<(&Tensor, &Tensor)>,
+        boxes: Option<&Tensor>,
+    ) -> Result<Tensor, SamError> {
+        let mut parts = Vec::new();
+        if let Some((coords, labels)) = points {
+            let cs = coords.size();
+            if cs.len() != 3 || cs[2] != 2 || labels.size() != [cs[0], cs[1]] {
+                return Err(SamError::Input(format!(
+                    "points must be (B, N, 2) with labels (B, N), got {cs:?} and {:?}",
+                    labels.size()
+                )));
+            }
+            let dev = coords.device();
+            let mut coords = coords.f_add_scalar(0.5)?;
+            let mut labels = labels.f_to_kind(Kind::Int64)?;
+            if boxes.is_none() {
+                let pad_c = Tensor::f_zeros([cs[0], 1, 2], (coords.kind(), dev))?;
+                let pad_l = Tensor::f_full([cs[0], 1], -1, (Kind::Int64, dev))?;
+                coords = Tensor::f_cat(&[coords, pad_c], 1)?;
+                labels = Tensor::f_cat(&[labels, pad_l], 1)?;
+            }
+            let pe = self.pe_encoding(&coords.f_div_scalar(IMAGE_SIZE as f64)?)?;
+            let lab = labels.f_unsqueeze(-1)?;
+            let pad = lab.f_eq(-1)?;
+            let pe = pe.f_where_self(&pad.f_logical_not()?, &self.not_a_point.f_expand_as(&pe)?)?;
+            let neg = lab.f_eq(0)?.f_to_kind(Kind::Float)?;
+            let pos = lab.f_eq(1)?.f_to_kind(Kind::Float)?;
+            let pe = pe
+                .f_add(&neg.f_mul(&self.point_embeddings[0])?)?
+                .f_add(&pos.f_mul(&self.point_embeddings[1])?)?;
+            parts.push(pe);
+        }
+        if let Some(b) = boxes {
+            let bs = b.size();
+            if bs.len() != 2 || bs[1] != 4 {
+                return Err(SamError::Input(format!("boxes must be (B, 4), got {bs:?}")));
+            }
+            let c = b.f_add_scalar(0.5)?.f_reshape([-1, 2, 2])?;
+            let pe = self.pe_encoding(&c.f_div_scalar(IMAGE_SIZE as f64)?)?;
+            let corners =
+                Tensor::f_cat(&[&self.point_embeddings[2], &self.point_embeddings[3]], 0)?;
+            parts.push(pe.f_add(&corners.f_unsqueeze(0)?)?);
+        }
+        if parts.is_empty() {
+            return Err(SamError::Input("a prompt needs points or a box".into()));
+        }
+        if parts.len() == 2 && parts[0].size()[0] != parts[1].size()[0] {
+            return Err(SamError::Input(format!(
+                "points and boxes have different batch sizes ({} and {})",
+                parts[0].size()[0],
+                parts[1].size()[0]
+            )));
+        }
+        Ok(Tensor::f_cat(&parts, 1)?)
+    }
+
+    /// The dense (no mask) embedding, `(1, 256, 1, 1)`.
+    fn no_mask_dense(&self) -> Result<Tensor, SamError> {
+        Ok(self.no_mask.f_view([1, EMBED_DIM, 1, 1])?)
+    }
+}
+
+/// The two-way transformer's `Attention` (with optional internal downsampling).
+#[derive(Debug)]
+struct Attention {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    out: Linear,
+    internal: i64,
+}
+
+impl Attention {
+    fn load(w: &WeightStore, p: &str, downsample: i64) -> Result<Self, SamError> {
+        let internal = EMBED_DIM / downsample;
+        Ok(Self {
+            q: Linear::load(w, &format!("{p}.q_proj"), EMBED_DIM, internal)?,
+            k: Linear::load(w, &format!("{p}.k_proj"), EMBED_DIM, internal)?,
+            v: Linear::load(w, &format!("{p}.v_proj"), EMBED_DIM, internal)?,
+            out: Linear::load(w, &format!("{p}.out_proj"), internal, EMBED_DIM)?,
+            internal,
+        })
+    }
+
+    fn heads(&self, x: &Tensor) -> Result<Tensor, SamError> {
+        let s = x.size();
+        Ok(
+            x.f_reshape([s[0], s[1], NUM_HEADS, self.internal / NUM_HEADS])?
+                .f_transpose(1, 2)?,
+        )
+    }
+
+    /// Attention of `q` over `k`/`v` (batch dimensions broadcast: a batch-1 side is shared).
+    fn forward(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor, SamError> {
+        let q = self.heads(&self.q.forward(q)?)?;
+        let k = self.heads(&self.k.forward(k)?)?;
+        let v = self.heads(&self.v.forward(v)?)?;
+        let c = (self.internal / NUM_HEADS) as f64;
+        let attn = q
+            .f_matmul(&k.f_transpose(-2, -1)?)?
+            .f_div_scalar(c.sqrt())?
+            .f_softmax(-1, Kind::Float)?;
+        let out = attn.f_matmul(&v)?.f_transpose(1, 2)?;
+        let s = out.size();
+        self.out
+            .forward(&out.f_reshape([s[0], s[1], self.internal])?)
+    }
+
+    /// Per-head projection weights `(heads, c_per_head, 256)` of a `(internal, 256)` weight.
+    fn per_head(w: &Tensor, internal: i64) -> Result<Tensor, SamError> {
+        Ok(w.f_view([NUM_HEADS, internal / NUM_HEADS, EMBED_DIM])?)
+    }
+
+    /// Token queries `(B, T, 256)` attending to the image (`xk` = keys + PE, `xv` = keys,
+    /// both `(B, L, 256)`), with the key and value projections moved to the token side:
+    /// `q·(W_k x + b_k) = (W_kᵀ q)·x + const` (the constant cancels in the softmax) and
+    /// `Σ p (W_v x + b_v) = W_v (Σ p x) + b_v`. Same result, ~2× fewer operations than
+    /// projecting every image token per prompt.
+    fn tokens_to_image(&self, q: &Tensor, xk: &Tensor, xv: &Tensor) -> Result<Tensor, SamError> {
+        if xk.size()[0] == 1 {
+            return self.forward(q, xk, xv);
+        }
+        let s = q.size();
+        let (b, t) = (s[0], s[1]);
+        let ch = self.internal / NUM_HEADS;
+        let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
+        let wk = Self::per_head(&self.k.weight, self.internal)?.f_unsqueeze(0)?;
+        let qk = qh.f_matmul(&wk)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
+        let p = qk
+            .f_matmul(&xk.f_transpose(1, 2)?)?
+            .f_div_scalar((ch as f64).sqrt())?
+            .f_softmax(-1, Kind::Float)?; // (B, H·T, L)
+        let px = p.f_matmul(xv)?.f_view([b, NUM_HEADS, t, EMBED_DIM])?; // (B, H, T, 256)
+        let wv = Self::per_head(&self.v.weight, self.internal)?
+            .f_transpose(1, 2)?
+            .f_unsqueeze(0)?; // (1, H, 256, ch)
+        let bv = self.v.bias.f_view([1, NUM_HEADS, 1, ch])?;
+        let out = px.f_matmul(&wv)?.f_add(&bv)?; // (B, H, T, ch)
+        let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
+        self.out.forward(&out)
+    }
+
+    /// Image queries (`xq` = keys + PE, `(B, L, 256)` or `(1, L, 256)` shared) attending to
+    /// the tokens (`k`, `v`: `(B, T, 256)`), with the query and output projections moved to
+    /// the token side: `(W_q x + b_q)·k = x·(W_qᵀ k) + b_q·k` and
+    /// `W_o Σ_h P_h v_h = Σ_h P_h (W_o,h v_h)`. Same result, ~2× fewer operations.
+    fn image_to_tokens(&self, xq: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor, SamError> {
+        let s = k.size();
+        let (b, t) = (s[0], s[1]);
+        let ch = self.internal / NUM_HEADS;
+        let kh = self.heads(&self.k.forward(k)?)?; // (B, H, T, ch)
+        let vh = self.heads(&self.v.forward(v)?)?; // (B, H, T, ch)
+        let wq = Self::per_head(&self.q.weight, self.internal)?.f_unsqueeze(0)?; // (1, H, ch, 256)
+                                                                                 // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
+        let at = kh.f_matmul(&wq)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
+        let c = kh
+            .f_matmul(&self.q.bias.f_view([1, NUM_HEADS, ch, 1])?)?
+            .f_reshape([b, NUM_HEADS * t, 1])?;
+        let l = xq.size()[1];
+        // Scores laid out (B, H·T, L) so that the softmax over the T tokens of each head runs
+        // along a non-innermost axis with the L image positions vectorised.
+        let scores = if xq.size()[0] == 1 && b > 1 {
+            at.f_reshape([b * NUM_HEADS * t, EMBED_DIM])?
+                .f_matmul(&xq.f_select(0, 0)?.f_transpose(0, 1)?)?
+                .f_view([b, NUM_HEADS * t, l])?
+        } else {
+            at.f_matmul(&xq.f_transpose(1, 2)?)?
+        };
+        let p = scores
+            .f_add(&c)?
+            .f_div_scalar((ch as f64).sqrt())?
+            .f_view([b, NUM_HEADS, t, l])?
+            .f_softmax(2, Kind::Float)?
+            .f_view([b, NUM_HEADS * t, l])?;
+        // vw[b, h·T + t, :] = W_o,h v_{b,h,t}.
+        let wo = self
+            .out
+            .weight
+            .f_view([EMBED_DIM, NUM_HEADS, ch])?
+            .f_permute([1, 2, 0])?
+            .f_unsqueeze(0)?; // (1, H, ch, 256)
+        let vw = vh.f_matmul(&wo)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
+        Ok(p.f_transpose(1, 2)?.f_matmul(&vw)?.f_add(&self.out.bias)?)
+    }
+}
+
+/// `TwoWayAttentionBlock`.
+#[derive(Debug)]
+struct TwoWayBlock {
+    self_attn: Attention,
+    norm1: LayerNorm,
+    t2i: Attention,
+    norm2: LayerNorm,
+    lin1: Linear,
+    lin2: Linear,
+    norm3: LayerNorm,
+    norm4: LayerNorm,
+    i2t: Attention,
+    skip_first_pe: bool,
+}
+
+impl TwoWayBlock {
+    fn load(w: &WeightStore, p: &str, skip_first_pe: bool) -> Result<Self, SamError> {
+        Ok(Self {
+            self_attn: Attention::load(w, &format!("{p}.self_attn"), 1)?,
+            norm1: LayerNorm::load(w, &format!("{p}.norm1"), EMBED_DIM)?,
+            t2i: Attention::load(w, &format!("{p}.cross_attn_token_to_image"), DOWNSAMPLE)?,
+            norm2: LayerNorm::load(w, &format!("{p}.norm2"), EMBED_DIM)?,
+            lin1: Linear::load(w, &format!("{p}.mlp.lin1"), EMBED_DIM, MLP_DIM)?,
+            lin2: Linear::load(w, &format!("{p}.mlp.lin2"), MLP_DIM, EMBED_DIM)?,
+            norm3: LayerNorm::load(w, &format!("{p}.norm3"), EMBED_DIM)?,
+            norm4: LayerNorm::load(w, &format!("{p}.norm4"), EMBED_DIM)?,
+            i2t: Attention::load(w, &format!("{p}.cross_attn_image_to_token"), DOWNSAMPLE)?,
+            skip_first_pe,
+        })
+    }
+
+    fn forward(
+        &self,
+        queries: &Tensor,
+        keys: &Tensor,
+        query_pe: &Tensor,
+        key_pe: &Tensor,
+    ) -> Result<(Tensor, Tensor), SamError> {
+        let queries = if self.skip_first_pe {
+            self.self_attn.forward(queries, queries, queries)?
+        } else {
+            let q = queries.f_add(query_pe)?;
+            queries.f_add(&self.self_attn.forward(&q, &q, queries)?)?
+        };
+        let queries = self.norm1.forward(&queries)?;
+
+        let q = queries.f_add(query_pe)?;
+        let k = keys.f_add(key_pe)?;
+        let queries = queries.f_add(&self.t2i.tokens_to_image(&q, &k, keys)?)?;
+        let queries = self.norm2.forward(&queries)?;
+
+        let mlp = self.lin2.forward(&self.lin1.forward(&queries)?.f_relu()?)?;
+        let queries = self.norm3.forward(&queries.f_add(&mlp)?)?;
+
+        let q = queries.f_add(query_pe)?;
+        let keys = keys.f_add(&self.i2t.image_to_tokens(&k, &q, &queries)?)?;
+        let keys = self.norm4.forward(&keys)?;
+        Ok((queries, keys))
+    }
+}
+
+/// A 3-layer MLP with ReLU between layers (`MLP` of `mask_decoder.py`).
+#[derive(Debug)]
+struct Mlp3 {
+    layers: [Linear; 3],
+}
+
+impl Mlp3 {
+    fn load(w: &WeightStore, p: &str, cin: i64, hidden: i64, cout: i64) -> Result<Self, SamError> {
+        Ok(Self {
+            layers: [
+                Linear::load(w, &format!("{p}.layers.0"), cin, hidden)?,
+                Linear::load(w, &format!("{p}.layers.1"), hidden, hidden)?,
+                Linear::load(w, &format!("{p}.layers.2"), hidden, cout)?,
+            ],
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor, SamError> {
+        let x = self.layers[0].forward(x)?.f_relu()?;
+        let x = self.layers[1].forward(&x)?.f_relu()?;
+        self.layers[2].forward(&x)
+    }
+}
+
+/// Which masks the decoder returns.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum MaskOutput {
+    /// The three multimask tokens (`multimask_output=True`).
+    Multi,
+    /// The single-mask token (`multimask_output=False`).
+    Single,
+    /// All four tokens, single-mask token first.
+    All,
+}
+
+impl MaskOutput {
+    fn range(self) -> (i64, i64) {
+        match self {
+            MaskOutput::Multi => (1, 3),
+            MaskOutput::Single => (0, 1),
+            MaskOutput::All => (0, 4),
+        }
+    }
+}
+
+/// SAM's mask decoder (weights `mask_decoder.*`).
+#[derive(Debug)]
+pub struct MaskDecoder {
+    output_tokens: Tensor,
+    layers: [TwoWayBlock; 2],
+    final_attn: Attention,
+    norm_final: LayerNorm,
+    /// First transposed convolution as a `(256, [di, dj, co])` matrix.
+    up0_mat: Tensor,
+    up0_b: Tensor,
+    up_norm_w: Tensor,
+    up_norm_b: Tensor,
+    /// Second transposed convolution as a `(64, [ei, ej, c])` matrix.
+    up1_mat: Tensor,
+    up1_b: Tensor,
+    hyper: Vec<Mlp3>,
+    iou_head: Mlp3,
+}
+
+impl MaskDecoder {
+    pub(crate) fn load(w: &WeightStore) -> Result<Self, SamError> {
+        let p = "mask_decoder";
+        let iou_token = w.get(&format!("{p}.iou_token.weight"), &[1, EMBED_DIM])?;
+        let mask_tokens = w.get(
+            &format!("{p}.mask_tokens.weight"),
+            &[NUM_MASK_TOKENS, EMBED_DIM],
+        )?;
+        let t = format!("{p}.transformer");
+        let c4 = EMBED_DIM / 4;
+        let c8 = EMBED_DIM / 8;
+        Ok(Self {
+            output_tokens: Tensor::f_cat(&[iou_token, mask_tokens], 0)?,
+            layers: [
+                TwoWayBlock::load(w, &format!("{t}.layers.0"), true)?,
+                TwoWayBlock::load(w, &format!("{t}.layers.1"), false)?,
+            ],
+            final_attn: Attention::load(w, &format!("{t}.final_attn_token_to_image"), DOWNSAMPLE)?,
+            norm_final: LayerNorm::load(w, &format!("{t}.norm_final_attn"), EMBED_DIM)?,
+            up0_mat: w
+                .get(
+                    &format!("{p}.output_upscaling.0.weight"),
+                    &[EMBED_DIM, c4, 2, 2],
+                )?
+                .f_permute([0, 2, 3, 1])?
+                .f_reshape([EMBED_DIM, 4 * c4])?
+                .f_contiguous()?,
+            up0_b: w.get(&format!("{p}.output_upscaling.0.bias"), &[c4])?,
+            up_norm_w: w.get(&format!("{p}.output_upscaling.1.weight"), &[c4])?,
+            up_norm_b: w.get(&format!("{p}.output_upscaling.1.bias"), &[c4])?,
+            up1_mat: w
+                .get(&format!("{p}.output_upscaling.3.weight"), &[c4, c8, 2, 2])?
+                .f_permute([0, 2, 3, 1])?
+                .f_reshape([c4, 4 * c8])?
+                .f_contiguous()?,
+            up1_b: w.get(&format!("{p}.output_upscaling.3.bias"), &[c8])?,
+            hyper: (0..NUM_MASK_TOKENS)
+                .map(|i| {
+                    Mlp3::load(
+                        w,
+                        &format!("{p}.output_hypernetworks_mlps.{i}"),
+                        EMBED_DIM,
+                        EMBED_DIM,
+                        c8,
+                    )
+                })
+                .collect::<Result<_, _>>()?,
+            iou_head: Mlp3::load(
+                w,
+                &format!("{p}.iou_prediction_head"),
+                EMBED_DIM,
+                256,
+                NUM_MASK_TOKENS,
+            )?,
+        })
+    }
+
+    /// Masks and IoU predictions for a batch of prompts on one image.
+    ///
+    /// * `image_embedding`: `(1, 256, 64, 64)`;
+    /// * `image_pe`: `(1, 256, 64, 64)` ([`PromptEncoder::dense_pe`]);
+    /// * `sparse`: `(B, N, 256)` ([`PromptEncoder::embed`]).
+    ///
+    /// Returns low-resolution mask logits `(B, M, 256, 256)` and IoU predictions `(B, M)`, M
+    /// given by `output`.
+    pub(crate) fn forward(
+        &self,
+        image_embedding: &Tensor,
+        image_pe: &Tensor,
+        sparse: &Tensor,
+        dense: &Tensor,
+        output: MaskOutput,
+    ) -> Result<(Tensor, Tensor), SamError> {
+        let (masks, iou, _) =
+            self.forward_filtered(image_embedding, image_pe, sparse, dense, output, None)?;
+        Ok((masks, iou))
+    }
+
+    /// As [`MaskDecoder::forward`], with masks only for the prompts of which at least one
+    /// output has a predicted IoU above `iou_above` (the IoU head reads the tokens only, so
+    /// the upscaling of the other prompts can be skipped). Returns the masks `(K, M, 256, 256)`
+    /// of the K kept prompts, the IoUs `(B, M)` of all, and the kept prompt indices.
+    pub(crate) fn forward_filtered(
+        &self,
+        image_embedding: &Tensor,
+        image_pe: &Tensor,
+        sparse: &Tensor,
+        dense: &Tensor,
+        output: MaskOutput,
+        iou_above: Option<f32>,
+    ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
+        let b = sparse.size()[0];
+        let tokens = Tensor::f_cat(
+            &[
+                self.output_tokens
+                    .f_unsqueeze(0)?
+                    .f_expand([b, -1, -1], false)?,
+                sparse.shallow_clone(),
+            ],
+            1,
+        )?;
+        // Image side: (1, 4096, 256) shared by the batch until the first image-to-token
+        // attention makes it prompt-dependent.
+        let src = image_embedding.f_add(dense)?;
+        let mut keys = src.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
+        let key_pe = image_pe.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
+        let mut queries = tokens.shallow_clone();
+        {
+            let _s = tracing::trace_span!("sam.decoder.transformer", batch = b).entered();
+            for layer in &self.layers {
+                let (q, k) = layer.forward(&queries, &keys, &tokens, &key_pe)?;
+                queries = q;
+                keys = k;
+            }
+            // Only the IoU and mask tokens are read after the final attention.
+            let n_out = 1 + NUM_MASK_TOKENS;
+            let q = queries.f_narrow(1, 0, n_out)?;
+            let qpe = q.f_add(&tokens.f_narrow(1, 0, n_out)?)?;
+            let k = keys.f_add(&key_pe)?;
+            let attn = self.final_attn.tokens_to_image(&qpe, &k, &keys)?;
+            queries = self.norm_final.forward(&q.f_add(&attn)?)?;
+        }
+        let (first, count) = output.range();
+        let iou_out = queries.f_select(1, 0)?;
+        let mut hyper = Vec::with_capacity(count as usize);
+        for i in first..first + count {
+            let t = queries.f_select(1, 1 + i)?;
+            hyper.push(self.hyper[i as usize].forward(&t)?);
+        }
+        let hyper = Tensor::f_stack(&hyper, 1)?; // (B, M, 32)
+        let iou = self.iou_head.forward(&iou_out)?.f_narrow(1, first, count)?;
+        let all: Vec<i64> = (0..b).collect();
+        let (keys, hyper, kept) = match iou_above {
+            None => (keys, hyper, all),
+            Some(t) => {
+                let best = Vec::<f32>::try_from(
+                    iou.f_amax([1i64].as_slice(), false)?
+                        .f_to_device(Device::Cpu)?,
+                )?;
+                let kept: Vec<i64> = all.into_iter().filter(|&i| best[i as usize] > t).collect();
+                if kept.len() as i64 == b {
+                    (keys, hyper, kept)
+                } else {
+                    let idx = Tensor::f_from_slice(&kept)?.f_to_device(iou.device())?;
+                    let kb = if keys.size()[0] == 1 {
+                        keys
+                    } else {
+                        keys.f_index_select(0, &idx)?
+                    };
+                    (kb, hyper.f_index_select(0, &idx)?, kept)
+                }
+            }
+        };
+        if kept.is_empty() {
+            let dev = iou.device();
+            let side = 4 * EMBED_SIZE;
+            return Ok((
+                Tensor::f_zeros([0, count, side, side], (Kind::Float, dev))?,
+                iou,
+                kept,
+            ));
+        }
+        let _s = tracing::trace_span!("sam.decoder.upscale", batch = kept.len()).entered();
+        let keys = if keys.size()[0] == 1 && kept.len() > 1 {
+            keys.f_expand([kept.len() as i64, -1, -1], false)?
+        } else {
+            keys
+        };
+        let masks = self.upscale(&keys, &hyper)?;
+        Ok((masks, iou, kept))
+    }
+
+    /// `output_upscaling` and the hypernetwork product, channels-last: the two stride-2
+    /// 2×2 transposed convolutions do not overlap, so each is one matrix product per pixel
+    /// (`(B·4096, 256) × (256, 4·64)`, then `(B·16384, 64) × (64, 4·32)`), with the
+    /// LayerNorm2d over the 64 channels of each output pixel in between. Returns mask logits
+    /// `(B, M, 256, 256)` for `hyper` `(B, M, 32)`.
+    fn upscale(&self, keys: &Tensor, hyper: &Tensor) -> Result<Tensor, SamError> {
+        let b = keys.size()[0];
+        if b <= UPSCALE_CHUNK {
+            return self.upscale_chunk(keys, hyper);
+        }
+        // In chunks of prompts: the same values, a quarter of the peak memory at B = 64.
+        let mut parts = Vec::new();
+        let mut start = 0;
+        while start < b {
+            let n = UPSCALE_CHUNK.min(b - start);
+            parts.push(
+                self.upscale_chunk(&keys.f_narrow(0, start, n)?, &hyper.f_narrow(0, start, n)?)?,
+            );
+            start += n;
+        }
+        Ok(Tensor::f_cat(&parts, 0)?)
+    }
+
+    fn upscale_chunk(&self, keys: &Tensor, hyper: &Tensor) -> Result<Tensor, SamError> {
+        let b = keys.size()[0];
+        let m = hyper.size()[1];
+        let c4 = EMBED_DIM / 4;
+        let c8 = EMBED_DIM / 8;
+        let n = EMBED_SIZE;
+        let mut y = keys.f_matmul(&self.up0_mat)?.f_view([b, n * n * 4, c4])?;
+        let _ = y.f_add_(&self.up0_b)?;
+        let mut y = y.f_layer_norm(
+            [c4],
+            Some(&self.up_norm_w),
+            Some(&self.up_norm_b),
+            LN2D_EPS,
+            true,
+        )?;
+        let _ = y.f_gelu_("none")?;
+        // (B, 4096·4, 64) × (64, 4·32) → (B, 65536, 32), pixel order [i, j, di, dj, ei, ej].
+        let mut y = y.f_matmul(&self.up1_mat)?.f_view([b, n * n * 16, c8])?;
+        let _ = y.f_add_(&self.up1_b)?;
+        let _ = y.f_gelu_("none")?;
+        let masks = y.f_matmul(&hyper.f_transpose(1, 2)?)?; // (B, 65536, M)
+        drop(y);
+        Ok(masks
+            .f_view([b, n, n, 2, 2, 2, 2, m].as_slice())?
+            .f_permute([0, 7, 1, 3, 5, 2, 4, 6])?
+            .f_reshape([b, m, 4 * n, 4 * n])?)
+    }
+
+    /// The dense prompt embedding used when no mask is given.
+    pub(crate) fn no_mask_dense(prompt: &PromptEncoder) -> Result<Tensor, SamError> {
+        prompt.no_mask_dense()
+    }
+}
+
+/// `(1, 256, 64, 64)` check of an image embedding.
+pub(crate) fn check_embedding(e: &Tensor, device: Device) -> Result<(), SamError> {
+    let s = e.size();
+    if s != [1, EMBED_DIM, EMBED_SIZE, EMBED_SIZE] {
+        return Err(SamError::Input(format!(
+            "an image embedding is (1, {EMBED_DIM}, {EMBED_SIZE}, {EMBED_SIZE}), got {s:?}"
+        )));
+    }
+    if e.device() != device {
+        return Err(SamError::Input(format!(
+            "the image embedding is on {:?}, the model on {device:?}",
+            e.device()
+        )));
+    }
+    Ok(())
+}

@@ -1,0 +1,84 @@
+//! Locating and reading the converted MobileSAM weights.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use tch::{Device, Kind, Tensor};
+
+use crate::SamError;
+
+/// File name of the converted weights inside the weights folder.
+pub const WEIGHTS_FILE: &str = "mobile_sam.safetensors";
+
+/// Environment variable naming a folder that holds [`WEIGHTS_FILE`].
+pub const WEIGHTS_DIR_ENV: &str = "MESA_WEIGHTS_DIR";
+
+/// The weights file to use: `explicit` when given, else `$MESA_WEIGHTS_DIR/mobile_sam.safetensors`,
+/// else `<project root>/weights/mobile_sam.safetensors` with the project root fixed at compile time
+/// (`MESA_PROJECT_ROOT`, set by `.cargo/config.toml`), else `weights/mobile_sam.safetensors` relative
+/// to the working directory.
+pub fn resolve_weights_path(explicit: Option<&Path>) -> PathBuf {
+    if let Some(p) = explicit {
+        return p.to_path_buf();
+    }
+    if let Some(dir) = std::env::var_os(WEIGHTS_DIR_ENV).filter(|d| !d.is_empty()) {
+        return PathBuf::from(dir).join(WEIGHTS_FILE);
+    }
+    match option_env!("MESA_PROJECT_ROOT") {
+        Some(root) if !root.is_empty() => Path::new(root).join("weights").join(WEIGHTS_FILE),
+        _ => Path::new("weights").join(WEIGHTS_FILE),
+    }
+}
+
+/// Named tensors of a weights file, checked on the way out.
+pub(crate) struct WeightStore {
+    path: PathBuf,
+    tensors: HashMap<String, Tensor>,
+    device: Device,
+}
+
+impl WeightStore {
+    /// Reads every tensor of a safetensors file.
+    pub(crate) fn open(path: &Path, device: Device) -> Result<Self, SamError> {
+        let meta = std::fs::metadata(path).map_err(|e| SamError::WeightsMissing {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        if !meta.is_file() {
+            return Err(SamError::WeightsMissing {
+                path: path.to_path_buf(),
+                reason: "not a file".into(),
+            });
+        }
+        let list = Tensor::read_safetensors(path).map_err(|e| SamError::WeightsCorrupt {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            tensors: list.into_iter().collect(),
+            device,
+        })
+    }
+
+    /// The tensor `name` with exactly `shape` (f32), moved to the device.
+    pub(crate) fn get(&self, name: &str, shape: &[i64]) -> Result<Tensor, SamError> {
+        let t = self
+            .tensors
+            .get(name)
+            .ok_or_else(|| SamError::MissingTensor {
+                path: self.path.clone(),
+                name: name.to_string(),
+            })?;
+        if t.size() != shape || t.kind() != Kind::Float {
+            return Err(SamError::TensorShape {
+                path: self.path.clone(),
+                name: name.to_string(),
+                expected: shape.to_vec(),
+                got: t.size(),
+                kind: format!("{:?}", t.kind()),
+            });
+        }
+        Ok(t.to_device(self.device).contiguous())
+    }
+}

@@ -1,0 +1,93 @@
+//! Parity with the reference Python code run live on a real image: `$MESA_DATA_DIR/eth3d-pair`
+//! (739×458), through `tools/sam_reference.py` (needs the project venv and the oracle of
+//! `cargo xtask setup`; skipped loudly otherwise). The automatic generator is compared on an
+//! 8×8 grid (the reference needs ~0.3 s per point on two CPU threads).
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use mesa_core::RgbImage;
+use mesa_sam::{AmgOptions, AutomaticMaskGenerator, MobileSam, ResizeMode};
+use tch::Device;
+
+fn load_rgb(path: &Path) -> RgbImage {
+    let img = image::open(path)
+        .unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+        .to_rgb8();
+    let (w, h) = img.dimensions();
+    RgbImage::from_raw(w, h, img.into_raw()).unwrap()
+}
+
+#[test]
+fn live_python_parity() {
+    let root = common::project_root();
+    let python = root.join(".venv/bin/python");
+    let ready = root.join(".mesa/oracles.ready");
+    let oracle = root.join(".mesa/oracles/mobile_sam");
+    if !python.exists() || !ready.exists() || !oracle.exists() {
+        eprintln!(
+            "SKIPPED: the MobileSAM oracle is not set up ({} / {}; run `cargo xtask setup`)",
+            python.display(),
+            oracle.display()
+        );
+        return;
+    }
+    let Some(dir) = std::env::var_os("MESA_DATA_DIR") else {
+        eprintln!("SKIPPED: MESA_DATA_DIR is not set (live MobileSAM parity needs eth3d-pair)");
+        return;
+    };
+    let img_path = PathBuf::from(dir).join("eth3d-pair/4119.965344.png");
+    if !img_path.exists() {
+        eprintln!("SKIPPED: {} missing", img_path.display());
+        return;
+    }
+    let Some(sam) = common::sam_or_skip() else {
+        return;
+    };
+    let tmp = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("sam_live");
+    std::fs::create_dir_all(&tmp).unwrap();
+    let out = tmp.join("eth3d_4119.safetensors");
+    let status = Command::new(&python)
+        .arg(root.join("tools/sam_reference.py"))
+        .args(["--image", img_path.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap()])
+        .args(["--points-per-side", "8", "--no-low-res", "--threads", "2"])
+        .status()
+        .expect("run tools/sam_reference.py");
+    assert!(status.success(), "tools/sam_reference.py failed");
+    let v = common::read_tensors(&out);
+    let img = load_rgb(&img_path);
+    assert_eq!(common::image_of(&v), img, "the script read another image");
+
+    let emb = sam.encode(&img).unwrap();
+    let want = &v["embedding"];
+    let err = common::max_abs(&emb.embedding, want);
+    eprintln!(
+        "embedding (PIL-exact resize): max abs diff {err:.3e} (max |ref| {:.3})",
+        want.abs().max().double_value(&[])
+    );
+    assert!(err <= 1e-4, "embedding differs by {err}");
+    // The effect of resizing with libtorch instead of PIL (reported, not asserted).
+    let torch_resize = MobileSam::load(None, Device::Cpu)
+        .unwrap()
+        .with_resize(ResizeMode::Torch);
+    let emb_t = torch_resize.encode(&img).unwrap();
+    eprintln!(
+        "embedding (libtorch antialiased resize): max abs diff {:.3e}",
+        common::max_abs(&emb_t.embedding, want)
+    );
+
+    let worst = common::compare_prompts(&sam, &emb, &v, 0.99, 2e-3);
+    eprintln!("worst mask IoU over prompts: {worst:.4}");
+
+    let opts = AmgOptions {
+        points_per_side: 8,
+        ..Default::default()
+    };
+    let got = AutomaticMaskGenerator::new(&sam, opts)
+        .generate(&img)
+        .unwrap();
+    common::compare_amg(&got, &v, 0.95);
+}
