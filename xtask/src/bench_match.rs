@@ -159,6 +159,8 @@ pub fn run(args: Args) -> Result<u8> {
             &mesa,
             &[
                 "segment".as_ref(),
+                "--segmenter".as_ref(),
+                "builtin".as_ref(),
                 img.as_os_str(),
                 "--out".as_ref(),
                 m.as_os_str(),

@@ -76,6 +76,8 @@ pub fn run(args: Args) -> Result<u8> {
             &format!("segment image {i} (built-in segmenter)"),
             &[
                 "segment".as_ref(),
+                "--segmenter".as_ref(),
+                "builtin".as_ref(),
                 img.as_os_str(),
                 "--out".as_ref(),
                 segments.as_os_str(),

@@ -41,7 +41,8 @@ pub struct Args {
     /// Seed of the first synthetic pair.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Similarity backends to evaluate (each one `mesa batch` run).
+    /// Similarity backends to evaluate (each one `mesa batch` run; `none`: only the plain point
+    /// matchers).
     #[arg(long, num_args = 1.., default_values_t = ["coverage".to_string(), "learned".to_string()])]
     pub similarity: Vec<String>,
     /// Feature mode passed to `mesa` (shared-map or per-area).
@@ -660,7 +661,8 @@ pub fn run(args: Args) -> Result<u8> {
         std::fs::write(&pairs_file, pairs)?;
         println!("eval {set}: {} pairs", items.len());
         let mut runs = Vec::new();
-        for sim in &args.similarity {
+        // `--similarity none`: the plain point matchers only.
+        for sim in args.similarity.iter().filter(|s| s.as_str() != "none") {
             runs.push(run_backend(&args, &mesa, &items, &pairs_file, &out, sim)?);
         }
         let (mut text, mut v) = table(set, &runs);

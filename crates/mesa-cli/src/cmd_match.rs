@@ -109,6 +109,10 @@ pub struct MatchOptions {
     #[arg(long, default_value_t = DEFAULT_EVIDENCE_TOP_K,
           value_parser = clap::value_parser!(u32).range(1..=16384))]
     pub evidence_top_k: u32,
+    /// `--similarity lighterglue`: weigh each match by LighterGlue's confidence instead of
+    /// counting it once.
+    #[arg(long)]
+    pub evidence_weighted: bool,
     /// `--similarity lighterglue`: pseudo-count κ of the match share (match-weight units).
     #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_MATCH_SHARE_KAPPA)]
     pub kappa: f32,
@@ -302,6 +306,7 @@ pub fn similarity_factory(
         matcher.top_k = options.evidence_top_k as usize;
         matcher.warm_up(graph_frame)?;
         let matcher = Arc::new(matcher);
+        let weighted = options.evidence_weighted;
         return Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
             let backend = |message: String| CoreError::Backend {
                 backend: "lighterglue".into(),
@@ -313,7 +318,15 @@ pub fn similarity_factory(
             let evidence = PointMatchEvidence::new(
                 m.iter().map(|c| [c.x0, c.y0]).collect(),
                 m.iter().map(|c| [c.x1, c.y1]).collect(),
-                m.iter().map(|c| c.score.clamp(0.0, 1.0)).collect(),
+                m.iter()
+                    .map(|c| {
+                        if weighted {
+                            c.score.clamp(0.0, 1.0)
+                        } else {
+                            1.0
+                        }
+                    })
+                    .collect(),
             )
             .map_err(|e| backend(e.to_string()))?;
             let s = MatchShareSimilarity::new(evidence, config, "lighterglue")

@@ -387,12 +387,12 @@ impl<'a> AutomaticMaskGenerator<'a> {
         let _s = tracing::debug_span!("sam.amg.postprocess", n = keep.len()).entered();
         let dev = low.device();
         let off = o.stability_score_offset;
-        let (ry, rx) = crate::preprocess::postprocess_matrices(&emb.frame, low.size()[2], dev)?;
+        let taps = crate::preprocess::PostprocessTaps::new(&emb.frame, low.size()[2], dev)?;
         for chunk in keep.chunks(o.upsample_chunk.max(1)) {
             let idx: Vec<i64> = chunk.iter().map(|&(r, _)| r as i64).collect();
             let idx_t = Tensor::f_from_slice(&idx)?.f_to_device(dev)?;
             let sel = low.f_index_select(0, &idx_t)?;
-            let logits = crate::preprocess::postprocess_with(&sel, &ry, &rx)?;
+            let logits = taps.apply(&sel)?;
             let inter = logits.f_gt(MASK_THRESHOLD + off)?.f_sum_dim_intlist(
                 [1i64, 2].as_slice(),
                 false,

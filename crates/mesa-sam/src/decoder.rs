@@ -237,30 +237,43 @@ impl Attention {
     /// the tokens (`k`, `v`: `(B, T, 256)`), with the query and output projections moved to
     /// the token side: `(W_q x + b_q)·k = x·(W_qᵀ k) + b_q·k` and
     /// `W_o Σ_h P_h v_h = Σ_h P_h (W_o,h v_h)`. Same result, ~2× fewer operations.
-    fn image_to_tokens(&self, xq: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor, SamError> {
+    ///
+    /// Returns the two factors of the result before the output bias: the attention `P`
+    /// `(B, H·T, L)` and the projected values `VW` `(B, H·T, 256)`; the output is
+    /// `Pᵀ·VW + b_o`, an update of rank ≤ H·T of the image tokens.
+    fn image_to_tokens_parts(
+        &self,
+        xq: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+    ) -> Result<(Tensor, Tensor), SamError> {
         let s = k.size();
         let (b, t) = (s[0], s[1]);
         let ch = self.internal / NUM_HEADS;
         let kh = self.heads(&self.k.forward(k)?)?; // (B, H, T, ch)
         let vh = self.heads(&self.v.forward(v)?)?; // (B, H, T, ch)
-        let wq = Self::per_head(&self.q.weight, self.internal)?.f_unsqueeze(0)?; // (1, H, ch, 256)
-                                                                                 // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
-        let at = kh.f_matmul(&wq)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
-        let c = kh
-            .f_matmul(&self.q.bias.f_view([1, NUM_HEADS, ch, 1])?)?
-            .f_reshape([b, NUM_HEADS * t, 1])?;
         let l = xq.size()[1];
         // Scores laid out (B, H·T, L) so that the softmax over the T tokens of each head runs
         // along a non-innermost axis with the L image positions vectorised.
         let scores = if xq.size()[0] == 1 && b > 1 {
-            at.f_reshape([b * NUM_HEADS * t, EMBED_DIM])?
-                .f_matmul(&xq.f_select(0, 0)?.f_transpose(0, 1)?)?
-                .f_view([b, NUM_HEADS * t, l])?
+            // Shared image queries: projected once (W_q x + b_q, (1, H, ch, L)), then 16
+            // channels per head and prompt instead of 256.
+            let qi = self
+                .q
+                .forward(xq)?
+                .f_view([1, l, NUM_HEADS, ch])?
+                .f_permute([0, 2, 3, 1])?;
+            kh.f_matmul(&qi)?.f_view([b, NUM_HEADS * t, l])?
         } else {
-            at.f_matmul(&xq.f_transpose(1, 2)?)?
+            let wq = Self::per_head(&self.q.weight, self.internal)?.f_unsqueeze(0)?; // (1, H, ch, 256)
+            // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
+            let at = kh.f_matmul(&wq)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
+            let c = kh
+                .f_matmul(&self.q.bias.f_view([1, NUM_HEADS, ch, 1])?)?
+                .f_reshape([b, NUM_HEADS * t, 1])?;
+            at.f_matmul(&xq.f_transpose(1, 2)?)?.f_add(&c)?
         };
         let p = scores
-            .f_add(&c)?
             .f_div_scalar((ch as f64).sqrt())?
             .f_view([b, NUM_HEADS, t, l])?
             .f_softmax(2, Kind::Float)?
@@ -273,7 +286,7 @@ impl Attention {
             .f_permute([1, 2, 0])?
             .f_unsqueeze(0)?; // (1, H, ch, 256)
         let vw = vh.f_matmul(&wo)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
-        Ok(p.f_transpose(1, 2)?.f_matmul(&vw)?.f_add(&self.out.bias)?)
+        Ok((p, vw))
     }
 }
 
@@ -314,7 +327,7 @@ impl TwoWayBlock {
         keys: &Tensor,
         query_pe: &Tensor,
         key_pe: &Tensor,
-    ) -> Result<(Tensor, Tensor), SamError> {
+    ) -> Result<(Tensor, Tensor, KeyUpdate), SamError> {
         let queries = if self.skip_first_pe {
             self.self_attn.forward(queries, queries, queries)?
         } else {
@@ -332,9 +345,90 @@ impl TwoWayBlock {
         let queries = self.norm3.forward(&queries.f_add(&mlp)?)?;
 
         let q = queries.f_add(query_pe)?;
-        let keys = keys.f_add(&self.i2t.image_to_tokens(&k, &q, &queries)?)?;
-        let keys = self.norm4.forward(&keys)?;
-        Ok((queries, keys))
+        let (p, vw) = self.i2t.image_to_tokens_parts(&k, &q, &queries)?;
+        let update = p
+            .f_transpose(1, 2)?
+            .f_matmul(&vw)?
+            .f_add(&self.i2t.out.bias)?;
+        let (keys, mean, rstd) = self.norm4.forward_stats(&keys.f_add(&update)?)?;
+        Ok((queries, keys, KeyUpdate { p, vw, mean, rstd }))
+    }
+}
+
+/// How a block changed the image tokens: `keys' = norm4(keys + Pᵀ·VW + b_o)`, with the
+/// attention `P` `(B, H·T, L)`, values `VW` `(B, H·T, 256)` and norm4's row statistics
+/// (`(B, L, 1)` each). Lets projections of the final image tokens be computed through the
+/// rank-H·T updates instead of the 256 channels (see [`MaskDecoder::upscale_first`]).
+#[derive(Debug)]
+struct KeyUpdate {
+    p: Tensor,
+    vw: Tensor,
+    mean: Tensor,
+    rstd: Tensor,
+}
+
+impl KeyUpdate {
+    fn index_select(&self, idx: &Tensor) -> Result<Self, SamError> {
+        Ok(Self {
+            p: self.p.f_index_select(0, idx)?,
+            vw: self.vw.f_index_select(0, idx)?,
+            mean: self.mean.f_index_select(0, idx)?,
+            rstd: self.rstd.f_index_select(0, idx)?,
+        })
+    }
+
+    fn narrow(&self, start: i64, n: i64) -> Result<Self, SamError> {
+        Ok(Self {
+            p: self.p.f_narrow(0, start, n)?,
+            vw: self.vw.f_narrow(0, start, n)?,
+            mean: self.mean.f_narrow(0, start, n)?,
+            rstd: self.rstd.f_narrow(0, start, n)?,
+        })
+    }
+}
+
+/// Weight-only constants of [`MaskDecoder::upscale_first`] (W0 the first transposed
+/// convolution as a `(256, 256)` matrix, Γᵢ/βᵢ block i's norm4, bᵢ its image-to-token output
+/// bias, b0 the convolution's bias).
+#[derive(Debug)]
+struct Up0Factors {
+    /// `Γ₁Γ₂W0`.
+    m12: Tensor,
+    /// `Γ₂W0`.
+    m2: Tensor,
+    /// Column sums of `m12` and `m2`.
+    c12: Tensor,
+    c2: Tensor,
+    /// `b₁Γ₁Γ₂W0`, `(β₁ + b₂)Γ₂W0`, `β₂W0 + b0` (b0 repeated over the 2×2 sub-pixels).
+    e1: Tensor,
+    e2: Tensor,
+    e3: Tensor,
+}
+
+impl Up0Factors {
+    fn new(layers: &[TwoWayBlock; 2], w0: &Tensor, b0: &Tensor) -> Result<Self, SamError> {
+        let g1 = layers[0].norm4.weight.f_view([EMBED_DIM, 1])?;
+        let g2 = layers[1].norm4.weight.f_view([EMBED_DIM, 1])?;
+        let m2 = w0.f_mul(&g2)?.f_contiguous()?;
+        let m12 = m2.f_mul(&g1)?.f_contiguous()?;
+        let row = |v: &Tensor, m: &Tensor| -> Result<Tensor, SamError> {
+            Ok(v.f_view([1, EMBED_DIM])?.f_matmul(m)?.f_view([EMBED_DIM])?)
+        };
+        let e1 = row(&layers[0].i2t.out.bias, &m12)?;
+        let e2 = row(
+            &layers[0].norm4.bias.f_add(&layers[1].i2t.out.bias)?,
+            &m2,
+        )?;
+        let e3 = row(&layers[1].norm4.bias, w0)?.f_add(&b0.f_repeat([4])?)?;
+        Ok(Self {
+            c12: m12.f_sum_dim_intlist([0i64].as_slice(), false, Kind::Float)?,
+            c2: m2.f_sum_dim_intlist([0i64].as_slice(), false, Kind::Float)?,
+            m12,
+            m2,
+            e1,
+            e2,
+            e3,
+        })
     }
 }
 
@@ -390,9 +484,8 @@ pub struct MaskDecoder {
     layers: [TwoWayBlock; 2],
     final_attn: Attention,
     norm_final: LayerNorm,
-    /// First transposed convolution as a `(256, [di, dj, co])` matrix.
-    up0_mat: Tensor,
-    up0_b: Tensor,
+    /// Constants of [`MaskDecoder::upscale_first`].
+    up0_fact: Up0Factors,
     up_norm_w: Tensor,
     up_norm_b: Tensor,
     /// Second transposed convolution as a `(64, [ei, ej, c])` matrix.
@@ -413,23 +506,26 @@ impl MaskDecoder {
         let t = format!("{p}.transformer");
         let c4 = EMBED_DIM / 4;
         let c8 = EMBED_DIM / 8;
+        let layers = [
+            TwoWayBlock::load(w, &format!("{t}.layers.0"), true)?,
+            TwoWayBlock::load(w, &format!("{t}.layers.1"), false)?,
+        ];
+        let up0_mat = w
+            .get(
+                &format!("{p}.output_upscaling.0.weight"),
+                &[EMBED_DIM, c4, 2, 2],
+            )?
+            .f_permute([0, 2, 3, 1])?
+            .f_reshape([EMBED_DIM, 4 * c4])?
+            .f_contiguous()?;
+        let up0_b = w.get(&format!("{p}.output_upscaling.0.bias"), &[c4])?;
+        let up0_fact = Up0Factors::new(&layers, &up0_mat, &up0_b)?;
         Ok(Self {
             output_tokens: Tensor::f_cat(&[iou_token, mask_tokens], 0)?,
-            layers: [
-                TwoWayBlock::load(w, &format!("{t}.layers.0"), true)?,
-                TwoWayBlock::load(w, &format!("{t}.layers.1"), false)?,
-            ],
+            layers,
             final_attn: Attention::load(w, &format!("{t}.final_attn_token_to_image"), DOWNSAMPLE)?,
             norm_final: LayerNorm::load(w, &format!("{t}.norm_final_attn"), EMBED_DIM)?,
-            up0_mat: w
-                .get(
-                    &format!("{p}.output_upscaling.0.weight"),
-                    &[EMBED_DIM, c4, 2, 2],
-                )?
-                .f_permute([0, 2, 3, 1])?
-                .f_reshape([EMBED_DIM, 4 * c4])?
-                .f_contiguous()?,
-            up0_b: w.get(&format!("{p}.output_upscaling.0.bias"), &[c4])?,
+            up0_fact,
             up_norm_w: w.get(&format!("{p}.output_upscaling.1.weight"), &[c4])?,
             up_norm_b: w.get(&format!("{p}.output_upscaling.1.bias"), &[c4])?,
             up1_mat: w
@@ -508,13 +604,16 @@ impl MaskDecoder {
         let src = image_embedding.f_add(dense)?;
         let mut keys = src.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
         let key_pe = image_pe.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
+        let src_flat = keys.shallow_clone();
         let mut queries = tokens.shallow_clone();
+        let mut updates = Vec::with_capacity(2);
         {
             let _s = tracing::trace_span!("sam.decoder.transformer", batch = b).entered();
             for layer in &self.layers {
-                let (q, k) = layer.forward(&queries, &keys, &tokens, &key_pe)?;
+                let (q, k, u) = layer.forward(&queries, &keys, &tokens, &key_pe)?;
                 queries = q;
                 keys = k;
+                updates.push(u);
             }
             // Only the IoU and mask tokens are read after the final attention.
             let n_out = 1 + NUM_MASK_TOKENS;
@@ -534,8 +633,13 @@ impl MaskDecoder {
         let hyper = Tensor::f_stack(&hyper, 1)?; // (B, M, 32)
         let iou = self.iou_head.forward(&iou_out)?.f_narrow(1, first, count)?;
         let all: Vec<i64> = (0..b).collect();
-        let (keys, hyper, kept) = match iou_above {
-            None => (keys, hyper, all),
+        drop(keys);
+        let (u1, u0) = match (updates.pop(), updates.pop()) {
+            (Some(u1), Some(u0)) => (u1, u0),
+            _ => return Err(SamError::Input("decoder: missing block outputs".into())),
+        };
+        let (u0, u1, hyper, kept) = match iou_above {
+            None => (u0, u1, hyper, all),
             Some(t) => {
                 let best = Vec::<f32>::try_from(
                     iou.f_amax([1i64].as_slice(), false)?
@@ -543,15 +647,15 @@ impl MaskDecoder {
                 )?;
                 let kept: Vec<i64> = all.into_iter().filter(|&i| best[i as usize] > t).collect();
                 if kept.len() as i64 == b {
-                    (keys, hyper, kept)
+                    (u0, u1, hyper, kept)
                 } else {
                     let idx = Tensor::f_from_slice(&kept)?.f_to_device(iou.device())?;
-                    let kb = if keys.size()[0] == 1 {
-                        keys
-                    } else {
-                        keys.f_index_select(0, &idx)?
-                    };
-                    (kb, hyper.f_index_select(0, &idx)?, kept)
+                    (
+                        u0.index_select(&idx)?,
+                        u1.index_select(&idx)?,
+                        hyper.f_index_select(0, &idx)?,
+                        kept,
+                    )
                 }
             }
         };
@@ -565,12 +669,11 @@ impl MaskDecoder {
             ));
         }
         let _s = tracing::trace_span!("sam.decoder.upscale", batch = kept.len()).entered();
-        let keys = if keys.size()[0] == 1 && kept.len() > 1 {
-            keys.f_expand([kept.len() as i64, -1, -1], false)?
-        } else {
-            keys
-        };
-        let masks = self.upscale(&keys, &hyper)?;
+        // src·Γ1Γ2·W0 (+ the constant of the first block), shared by the prompts.
+        let shared = src_flat
+            .f_matmul(&self.up0_fact.m12)?
+            .f_add(&self.up0_fact.e1)?;
+        let masks = self.upscale(&shared, &u0, &u1, &hyper)?;
         Ok((masks, iou, kept))
     }
 
@@ -579,32 +682,83 @@ impl MaskDecoder {
     /// (`(B·4096, 256) × (256, 4·64)`, then `(B·16384, 64) × (64, 4·32)`), with the
     /// LayerNorm2d over the 64 channels of each output pixel in between. Returns mask logits
     /// `(B, M, 256, 256)` for `hyper` `(B, M, 32)`.
-    fn upscale(&self, keys: &Tensor, hyper: &Tensor) -> Result<Tensor, SamError> {
-        let b = keys.size()[0];
+    fn upscale(
+        &self,
+        shared: &Tensor,
+        u0: &KeyUpdate,
+        u1: &KeyUpdate,
+        hyper: &Tensor,
+    ) -> Result<Tensor, SamError> {
+        let b = hyper.size()[0];
         if b <= UPSCALE_CHUNK {
-            return self.upscale_chunk(keys, hyper);
+            return self.upscale_chunk(shared, u0, u1, hyper);
         }
         // In chunks of prompts: the same values, a quarter of the peak memory at B = 64.
         let mut parts = Vec::new();
         let mut start = 0;
         while start < b {
             let n = UPSCALE_CHUNK.min(b - start);
-            parts.push(
-                self.upscale_chunk(&keys.f_narrow(0, start, n)?, &hyper.f_narrow(0, start, n)?)?,
-            );
+            parts.push(self.upscale_chunk(
+                shared,
+                &u0.narrow(start, n)?,
+                &u1.narrow(start, n)?,
+                &hyper.f_narrow(0, start, n)?,
+            )?);
             start += n;
         }
         Ok(Tensor::f_cat(&parts, 0)?)
     }
 
-    fn upscale_chunk(&self, keys: &Tensor, hyper: &Tensor) -> Result<Tensor, SamError> {
-        let b = keys.size()[0];
+    /// The first transposed convolution's product `keys₂·W0 + b0` `(B, L, 256)`, through the
+    /// two blocks' low-rank updates of the shared image tokens. With `xᵢ` the input of block
+    /// i's norm4 (`x₁ = src + P₁ᵀV₁ + b₁`, `keys₁ = LN(x₁)`, `x₂ = keys₁ + P₂ᵀV₂ + b₂`,
+    /// `keys₂ = LN(x₂)`, `LN(x) = r ⊙ (x − μ)Γ + β` with row statistics μ, r):
+    ///
+    /// `keys₂W0 = r₂ ⊙ (r₁ ⊙ (src·Γ₁Γ₂W0 + b₁Γ₁Γ₂W0 − μ₁c₁₂) + [r₁ ⊙ P₁ᵀ | P₂ᵀ]·[V₁Γ₁Γ₂W0;
+    /// V₂Γ₂W0] + (β₁ + b₂)Γ₂W0 − μ₂c₂) + β₂W0` (`c` the column sums of the composed weights).
+    ///
+    /// `src·Γ₁Γ₂W0` is computed once per batch; per prompt the product runs through the
+    /// 2·H·T = 112 update ranks instead of the 256 channels. Same values up to float rounding.
+    fn upscale_first(
+        &self,
+        shared: &Tensor,
+        u0: &KeyUpdate,
+        u1: &KeyUpdate,
+    ) -> Result<Tensor, SamError> {
+        let f = &self.up0_fact;
+        let a = Tensor::f_cat(
+            &[
+                u0.p.f_transpose(1, 2)?.f_mul(&u0.rstd)?,
+                u1.p.f_transpose(1, 2)?,
+            ],
+            2,
+        )?; // (B, L, 2·H·T)
+        let v = Tensor::f_cat(&[u0.vw.f_matmul(&f.m12)?, u1.vw.f_matmul(&f.m2)?], 1)?;
+        let mut y = shared.f_sub(&u0.mean.f_mul(&f.c12)?)?;
+        let _ = y.f_mul_(&u0.rstd)?;
+        let _ = y.f_baddbmm_(&a, &v)?;
+        let _ = y.f_add_(&f.e2)?;
+        let _ = y.f_sub_(&u1.mean.f_mul(&f.c2)?)?;
+        let _ = y.f_mul_(&u1.rstd)?;
+        let _ = y.f_add_(&f.e3)?;
+        Ok(y)
+    }
+
+    fn upscale_chunk(
+        &self,
+        shared: &Tensor,
+        u0: &KeyUpdate,
+        u1: &KeyUpdate,
+        hyper: &Tensor,
+    ) -> Result<Tensor, SamError> {
+        let b = hyper.size()[0];
         let m = hyper.size()[1];
         let c4 = EMBED_DIM / 4;
         let c8 = EMBED_DIM / 8;
         let n = EMBED_SIZE;
-        let mut y = keys.f_matmul(&self.up0_mat)?.f_view([b, n * n * 4, c4])?;
-        let _ = y.f_add_(&self.up0_b)?;
+        let y = self
+            .upscale_first(shared, u0, u1)?
+            .f_view([b, n * n * 4, c4])?;
         let mut y = y.f_layer_norm(
             [c4],
             Some(&self.up_norm_w),

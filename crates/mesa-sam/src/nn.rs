@@ -41,8 +41,8 @@ impl Linear {
 /// `nn.LayerNorm` over the last dimension.
 #[derive(Debug)]
 pub(crate) struct LayerNorm {
-    weight: Tensor,
-    bias: Tensor,
+    pub(crate) weight: Tensor,
+    pub(crate) bias: Tensor,
     dim: i64,
 }
 
@@ -63,6 +63,12 @@ impl LayerNorm {
             LN_EPS,
             true,
         )?)
+    }
+
+    /// As [`LayerNorm::forward`], also returning the row means and reciprocal standard
+    /// deviations (`(..., 1)` each) it normalised with.
+    pub(crate) fn forward_stats(&self, x: &Tensor) -> Result<(Tensor, Tensor, Tensor), SamError> {
+        Ok(x.f_native_layer_norm([self.dim], Some(&self.weight), Some(&self.bias), LN_EPS)?)
     }
 }
 

@@ -301,40 +301,113 @@ fn postprocess_axis(low: usize, resized: usize, original: usize) -> Vec<f64> {
     matmul(&down, up, original, resized, low)
 }
 
-/// The two matrices of [`postprocess_masks`] for `frame` and `low × low` logits: rows
-/// `(H, low)` and columns `(W, low)`, f32 on `device`.
-pub fn postprocess_matrices(
-    frame: &InputFrame,
-    low: i64,
+/// The composed resize of [`postprocess_masks`] for `frame` and `low × low` logits, as
+/// sparse taps per axis: every output row (column) is a weighted sum of at most a few input
+/// rows (columns) — two bilinear resizes in a row touch ≤ 4 low-resolution samples — so the
+/// product `R_y · L · R_xᵀ` is applied as a few gathers and multiply-adds instead of dense
+/// matrix products (same weights, same values up to float summation order).
+#[derive(Debug)]
+pub struct PostprocessTaps {
+    /// Per tap k: source indices `(H,)` and weights `(H,)` of the rows.
+    rows: Vec<(Tensor, Tensor)>,
+    /// Per tap k: source indices `(W,)` and weights `(W,)` of the columns.
+    cols: Vec<(Tensor, Tensor)>,
+    out: (i64, i64),
+}
+
+/// Non-zero taps of a dense `(n_out, n_in)` interpolation matrix, padded with zero weights
+/// to the same count per row: per tap, `(indices, weights)`.
+fn sparse_taps(
+    m: &[f64],
+    n_out: usize,
+    n_in: usize,
     device: Device,
-) -> Result<(Tensor, Tensor), SamError> {
-    let (oh, ow) = frame.original;
-    let (rh, rw) = frame.resized;
-    let l = low as usize;
-    let rows: Vec<f32> = postprocess_axis(l, rh as usize, oh as usize)
-        .into_iter()
-        .map(|v| v as f32)
+) -> Result<Vec<(Tensor, Tensor)>, SamError> {
+    let rows: Vec<Vec<(i64, f32)>> = (0..n_out)
+        .map(|i| {
+            (0..n_in)
+                .filter_map(|j| {
+                    let v = m[i * n_in + j] as f32;
+                    (v != 0.0).then_some((j as i64, v))
+                })
+                .collect()
+        })
         .collect();
-    let cols: Vec<f32> = postprocess_axis(l, rw as usize, ow as usize)
-        .into_iter()
-        .map(|v| v as f32)
-        .collect();
-    Ok((
-        Tensor::f_from_slice(&rows)?
-            .f_view([oh, low])?
-            .f_to_device(device)?,
-        Tensor::f_from_slice(&cols)?
-            .f_view([ow, low])?
-            .f_to_device(device)?,
-    ))
+    let k = rows.iter().map(Vec::len).max().unwrap_or(0).max(1);
+    let mut taps = Vec::with_capacity(k);
+    for t in 0..k {
+        let idx: Vec<i64> = rows
+            .iter()
+            .map(|r| r.get(t).map_or(0, |&(j, _)| j))
+            .collect();
+        let w: Vec<f32> = rows
+            .iter()
+            .map(|r| r.get(t).map_or(0.0, |&(_, v)| v))
+            .collect();
+        taps.push((
+            Tensor::f_from_slice(&idx)?.f_to_device(device)?,
+            Tensor::f_from_slice(&w)?.f_to_device(device)?,
+        ));
+    }
+    Ok(taps)
+}
+
+impl PostprocessTaps {
+    /// The taps for `frame` and `low × low` logits on `device`.
+    pub fn new(frame: &InputFrame, low: i64, device: Device) -> Result<Self, SamError> {
+        let (oh, ow) = frame.original;
+        let (rh, rw) = frame.resized;
+        let l = low as usize;
+        let rows = postprocess_axis(l, rh as usize, oh as usize);
+        let cols = postprocess_axis(l, rw as usize, ow as usize);
+        Ok(Self {
+            rows: sparse_taps(&rows, oh as usize, l, device)?,
+            cols: sparse_taps(&cols, ow as usize, l, device)?,
+            out: (oh, ow),
+        })
+    }
+
+    /// Low-resolution logits `(..., low, low)` → `(..., H, W)`.
+    pub fn apply(&self, low_res: &Tensor) -> Result<Tensor, SamError> {
+        let x = low_res.f_to_kind(Kind::Float)?;
+        let nd = x.dim() as i64;
+        let (oh, ow) = self.out;
+        // Columns first (on the smaller low-resolution rows), then rows.
+        let mut y: Option<Tensor> = None;
+        for (idx, w) in &self.cols {
+            let g = x.f_index_select(nd - 1, idx)?.f_mul(w)?;
+            y = Some(match y {
+                None => g,
+                Some(mut acc) => {
+                    let _ = acc.f_add_(&g)?;
+                    acc
+                }
+            });
+        }
+        let y = y.ok_or_else(|| SamError::Input("no interpolation taps".into()))?;
+        let mut z: Option<Tensor> = None;
+        for (idx, w) in &self.rows {
+            let g = y.f_index_select(nd - 2, idx)?.f_mul(&w.f_view([oh, 1])?)?;
+            z = Some(match z {
+                None => g,
+                Some(mut acc) => {
+                    let _ = acc.f_add_(&g)?;
+                    acc
+                }
+            });
+        }
+        let z = z.ok_or_else(|| SamError::Input("no interpolation taps".into()))?;
+        debug_assert_eq!(z.size()[nd as usize - 1], ow);
+        Ok(z)
+    }
 }
 
 /// `Sam.postprocess_masks`: low-resolution logits `(B, M, 256, 256)` → bilinear to 1024²,
 /// crop the padding, bilinear to the original size; `(B, M, H, W)` logits.
 ///
-/// Both resizes are linear and separable, so they are applied as one matrix product per axis
-/// (`R_y · L · R_xᵀ`, see [`postprocess_matrices`]): the same values up to float rounding
-/// (~1e-6), without the 1024² intermediate.
+/// Both resizes are linear and separable, so they are applied per axis with the composed
+/// weights ([`PostprocessTaps`]): the same values up to float rounding (~1e-6), without the
+/// 1024² intermediate.
 pub fn postprocess_masks(low_res: &Tensor, frame: &InputFrame) -> Result<Tensor, SamError> {
     let s = low_res.size();
     if s.len() != 4 || s[2] != s[3] || s[2] == 0 {
@@ -342,14 +415,7 @@ pub fn postprocess_masks(low_res: &Tensor, frame: &InputFrame) -> Result<Tensor,
             "mask logits must be (B, M, n, n), got {s:?}"
         )));
     }
-    let (ry, rx) = postprocess_matrices(frame, s[2], low_res.device())?;
-    postprocess_with(low_res, &ry, &rx)
-}
-
-/// [`postprocess_masks`] with precomputed [`postprocess_matrices`].
-pub fn postprocess_with(low_res: &Tensor, ry: &Tensor, rx: &Tensor) -> Result<Tensor, SamError> {
-    let x = low_res.f_to_kind(Kind::Float)?;
-    Ok(ry.f_matmul(&x.f_matmul(&rx.f_transpose(0, 1)?)?)?)
+    PostprocessTaps::new(frame, s[2], low_res.device())?.apply(low_res)
 }
 
 #[cfg(test)]

@@ -8,12 +8,12 @@
 //!
 //! ```text
 //! m_ab = Σ wᵢ [p⁰ᵢ ∈ a ∧ p¹ᵢ ∈ b]      m_a = Σ wᵢ [p⁰ᵢ ∈ a]      m_b = Σ wᵢ [p¹ᵢ ∈ b]
-//! σ⁰ = m_ab / (m_a + κ)                 σ¹ = m_ab / (m_b + κ)      Sim = σ⁰ · σ¹
+//! σ⁰ = m_ab / (m_a + κ)                 σ¹ = m_ab / (m_b + κ)      Sim = √(σ⁰ · σ¹)
 //! ```
 //!
 //! σ⁰ is the share of a's matched points that land in b (the paper's activity of a, measured on
-//! points instead of patches), σ¹ the same for b; their product is 1 only when the two areas
-//! exchange all their matches, so a small area inside a large one scores low in both directions,
+//! points instead of patches), σ¹ the same for b; their geometric mean is 1 only when the two
+//! areas exchange all their matches, so a small area inside a large one scores low in both directions,
 //! which the Area MRF needs (paper §3.2, unary `|x − S|`). `κ` (a pseudo-count, in units of match
 //! weight) keeps an area with one or two matches from scoring 1 on no evidence. An area no match
 //! touches scores 0, so the ABN can prune it.
@@ -93,7 +93,8 @@ impl PointMatchEvidence {
         (ab, a, b)
     }
 
-    /// Raw match-share similarity `(σ⁰·σ¹, σ⁰, σ¹)` of an area pair with pseudo-count `kappa`.
+    /// Raw match-share similarity `(√(σ⁰·σ¹), σ⁰, σ¹)` of an area pair with pseudo-count
+    /// `kappa`.
     pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32) -> (f32, f32, f32) {
         let (ab, a, b) = self.masses(box0, box1);
         if ab <= 0.0 {
@@ -101,7 +102,7 @@ impl PointMatchEvidence {
         }
         let s0 = (ab / (a + kappa)).min(1.0);
         let s1 = (ab / (b + kappa)).min(1.0);
-        (s0 * s1, s0, s1)
+        ((s0 * s1).sqrt(), s0, s1)
     }
 }
 
@@ -120,8 +121,8 @@ pub struct MatchShareConfig {
     pub calibration: Calibration,
 }
 
-/// Default [`MatchShareConfig::kappa`]: two full-confidence matches.
-pub const DEFAULT_MATCH_SHARE_KAPPA: f32 = 2.0;
+/// Default [`MatchShareConfig::kappa`]: one full-confidence match.
+pub const DEFAULT_MATCH_SHARE_KAPPA: f32 = 1.0;
 
 impl Default for MatchShareConfig {
     fn default() -> Self {
@@ -255,9 +256,9 @@ mod tests {
         let s = |b: &BoxF| ev.match_share(&a, b, 0.0).0;
         assert!((s(&same) - 1.0).abs() < 1e-6);
         // A target 4× the size that contains the counterpart: σ⁰ = 1, σ¹ = 1/4.
-        assert!((s(&larger) - 0.25).abs() < 1e-6, "{}", s(&larger));
+        assert!((s(&larger) - 0.5).abs() < 1e-6, "{}", s(&larger));
         // A target a quarter the size inside it: 2×2 of a's 5×5 points, σ⁰ = 4/25, σ¹ = 1.
-        assert!((s(&smaller) - 0.16).abs() < 1e-6, "{}", s(&smaller));
+        assert!((s(&smaller) - 0.4).abs() < 1e-6, "{}", s(&smaller));
         assert_eq!(s(&elsewhere), 0.0);
     }
 
@@ -267,7 +268,7 @@ mod tests {
         let b = BoxF::new(0.0, 0.0, 10.0, 10.0);
         assert_eq!(ev.match_share(&b, &b, 0.0).0, 1.0);
         let damped = ev.match_share(&b, &b, 2.0).0;
-        assert!((damped - 1.0 / 9.0).abs() < 1e-6, "{damped}");
+        assert!((damped - 1.0 / 3.0).abs() < 1e-6, "{damped}");
     }
 
     #[test]
