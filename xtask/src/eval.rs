@@ -393,6 +393,8 @@ fn run_backend(
         .arg(&out_dir)
         .args(["--similarity", similarity, "--features", &args.features])
         .args(["--jobs", &args.jobs.to_string()])
+        .arg("--mask-cache")
+        .arg(out.join("masks"))
         .args(if args.no_points {
             vec![]
         } else {

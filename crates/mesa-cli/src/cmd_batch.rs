@@ -36,6 +36,10 @@ pub struct Args {
     /// Skip pairs whose output file exists.
     #[arg(long)]
     pub resume: bool,
+    /// Folder of the segmented images' masks (default: `OUT_DIR/masks`); runs that share it
+    /// segment each image once.
+    #[arg(long)]
+    pub mask_cache: Option<PathBuf>,
     /// Matcher options (as `mesa match`).
     #[command(flatten)]
     pub options: MatchOptions,
@@ -188,7 +192,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         for _ in 0..jobs {
             scope.spawn(|| {
                 let mut pipeline = match Pipeline::new(&args.options) {
-                    Ok(p) => p.with_mask_cache(args.out_dir.join("masks")),
+                    Ok(p) => p.with_mask_cache(
+                        args.mask_cache
+                            .clone()
+                            .unwrap_or_else(|| args.out_dir.join("masks")),
+                    ),
                     Err(e) => {
                         if let Ok(mut slot) = setup_error.lock() {
                             slot.get_or_insert(e);

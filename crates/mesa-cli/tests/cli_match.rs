@@ -406,7 +406,7 @@ fn torchscript_matcher_plug_in_and_global_collection() {
     for (args, needle) in [
         (
             vec!["--points", "--matcher", "loftr"],
-            "--matcher loftr: expected `xfeat` or `torchscript:PATH`",
+            "--matcher loftr: expected `xfeat-lighterglue`, `xfeat` or `torchscript:PATH`",
         ),
         (
             vec!["--similarity", "learned", "--gate-coverage", "1.5"],

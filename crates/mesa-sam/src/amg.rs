@@ -11,7 +11,7 @@
 use mesa_core::{Mask, Masks, PixelBox, RgbImage, Size};
 use tch::{Device, Kind, Tensor};
 
-use crate::decoder::MaskOutput;
+use crate::decoder::{ImageSide, MaskOutput};
 use crate::sam::{ImageEmbedding, MobileSam, MASK_THRESHOLD};
 use crate::SamError;
 
@@ -20,9 +20,8 @@ use crate::SamError;
 pub struct AmgOptions {
     /// Points per side of the prompt grid (32: 1024 points).
     pub points_per_side: usize,
-    /// Points per decoder batch (32; SAM uses 64). The result does not depend on it; the
-    /// speed per point barely does on the CPU; peak memory grows by ~25 MB per point
-    /// (about 1 GB at 32, 1.9 GB at 64 for a 640×480 image).
+    /// Points per decoder batch (32; SAM uses 64). The result does not depend on it, and
+    /// neither do speed or memory much: the decoder works through a batch 4 prompts at a time.
     pub points_per_batch: usize,
     /// Keep masks whose predicted IoU is above this (0.88).
     pub pred_iou_thresh: f32,
@@ -43,7 +42,8 @@ pub struct AmgOptions {
     /// When > 0, holes and islands smaller than this many pixels are removed from every mask,
     /// then NMS runs again (0: off).
     pub min_mask_region_area: u64,
-    /// Masks upsampled per step when postprocessing (memory: ~2.5 MB per mask at 640×480).
+    /// Masks upsampled per step when postprocessing (8; memory: ~2.5 MB per mask at
+    /// 640×480, kept small so the allocator reuses the buffers).
     pub upsample_chunk: usize,
 }
 
@@ -61,7 +61,7 @@ impl Default for AmgOptions {
             crop_overlap_ratio: 512.0 / 1500.0,
             crop_n_points_downscale_factor: 1,
             min_mask_region_area: 0,
-            upsample_chunk: 32,
+            upsample_chunk: 8,
         }
     }
 }
@@ -301,9 +301,10 @@ impl<'a> AutomaticMaskGenerator<'a> {
             .iter()
             .map(|p| [p[0] * cw as f64, p[1] * ch as f64])
             .collect();
+        let side = self.model.decoder_side(&emb)?;
         let mut cands = Vec::new();
         for batch in points.chunks(o.points_per_batch) {
-            self.process_batch(&emb, batch, crop, frame, &mut cands)?;
+            self.process_batch(&emb, &side, batch, crop, frame, &mut cands)?;
         }
         let _s = tracing::debug_span!("sam.amg.nms", n = cands.len()).entered();
         let boxes: Vec<[f32; 4]> = cands.iter().map(|c| c.bbox.map(|v| v as f32)).collect();
@@ -342,6 +343,7 @@ impl<'a> AutomaticMaskGenerator<'a> {
     fn process_batch(
         &self,
         emb: &ImageEmbedding,
+        side: &ImageSide,
         points: &[[f64; 2]],
         crop: [u32; 4],
         frame: Size,
@@ -364,8 +366,14 @@ impl<'a> AutomaticMaskGenerator<'a> {
         };
         let (low, iou, kept_prompts) = {
             let _s = tracing::debug_span!("sam.amg.decode").entered();
-            self.model
-                .decode_filtered(emb, Some((&c, &l)), None, MaskOutput::Multi, thresh)?
+            self.model.decode_filtered_with(
+                emb,
+                Some(side),
+                Some((&c, &l)),
+                None,
+                MaskOutput::Multi,
+                thresh,
+            )?
         };
         let per = iou.size()[1] as usize;
         let low = low.f_flatten(0, 1)?;

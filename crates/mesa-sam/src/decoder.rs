@@ -1,9 +1,12 @@
 //! SAM's prompt encoder (`modeling/prompt_encoder.py`) and mask decoder
 //! (`modeling/mask_decoder.py`, `modeling/transformer.py`).
 //!
-//! The decoder runs a batch of prompts against one image embedding. The image side of the first
-//! two-way block is the same for every prompt, so it is computed once and broadcast (the
-//! reference repeats the embedding per prompt); the result is the same up to float rounding.
+//! The decoder runs a batch of prompts against one image embedding. The image side (embedding +
+//! dense prompt, positional encoding, and their projections) is the same for every prompt, so
+//! it is computed once ([`ImageSide`]); the prompt-dependent changes of the image tokens are
+//! kept as low-rank updates with LayerNorm row statistics ([`KeyUpdate`]) and later projections
+//! go through them (the reference repeats the embedding per prompt); the result is the same up
+//! to float rounding.
 
 use std::f64::consts::PI;
 
@@ -19,8 +22,12 @@ pub const NUM_MASK_TOKENS: i64 = 4;
 const NUM_HEADS: i64 = 8;
 const MLP_DIM: i64 = 2048;
 const DOWNSAMPLE: i64 = 2;
-/// Prompts upscaled at once (bounds the decoder's peak memory, ~12 MB per prompt).
-const UPSCALE_CHUNK: i64 = 16;
+/// Prompts run through the transformer at once: its largest temporaries are ~4 MB per
+/// prompt, and glibc maps (and page-faults) every allocation above 32 MB afresh, which cost
+/// more than the arithmetic at larger chunks.
+const PROMPT_CHUNK: i64 = 4;
+/// Prompts upscaled at once (~12 MB per prompt; small for the same reason).
+const UPSCALE_CHUNK: i64 = 2;
 
 /// SAM's prompt encoder for points and boxes (mask prompts are not supported).
 #[derive(Debug)]
@@ -233,6 +240,133 @@ impl Attention {
         self.out.forward(&out)
     }
 
+    /// [`Attention::tokens_to_image`] on image tokens given by the first block's update
+    /// `keys₁ = r₁ ⊙ (src + P₁ᵀV₁ + b₁ − μ₁)Γ₁ + β₁` (keys `keys₁ + pos`, values `keys₁`),
+    /// without the 256 channels of `keys₁` per prompt: the shared `src` and `pos` are projected
+    /// once (`src·(W_kΓ₁)ᵀ`, `pos·W_kᵀ`, `src·(W_vΓ₁)ᵀ`), the update through its 56 ranks
+    /// (`P₁ᵀ·(V₁(W_kΓ₁)ᵀ q)`), the row statistics as per-position factors. The constant
+    /// `q·(W_kβ₁ + b_k)` is dropped (it cancels in the softmax over positions). Same values up
+    /// to float rounding.
+    fn tokens_to_image_factored(&self, q: &Tensor, f: &FirstKeys) -> Result<Tensor, SamError> {
+        let s = q.size();
+        let (b, t) = (s[0], s[1]);
+        let ch = self.internal / NUM_HEADS;
+        let l = f.side.src.size()[1];
+        let u = f.update;
+        let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
+        let wvg = self.v.weight.f_mul(f.gamma)?;
+        let r1 = u.rstd.f_view([b, 1, 1, l])?;
+        let mu1 = u.mean.f_view([b, 1, 1, l])?;
+        let ones = [1i64].as_slice();
+        let inner = f
+            .scores(&qh, &self.k.weight, None, &f.side.t2i_ks, &f.side.t2i_kp)?
+            .f_view([b, NUM_HEADS, t, l])?;
+        let p = inner
+            .f_div_scalar((ch as f64).sqrt())?
+            .f_softmax(-1, Kind::Float)?;
+        // Values: Σ_r p r₁ (src_r(W_vΓ₁)ᵀ + P₁ᵀ_r V₁(W_vΓ₁)ᵀ + b₁(W_vΓ₁)ᵀ − μ₁ (W_vΓ₁)·1)
+        // + W_vβ₁ + b_v.
+        let pr = p.f_mul(&r1)?; // (B, H, T, L)
+        let mut out = head_matmul(&pr, &f.side.t2i_vs.f_transpose(2, 3)?)?;
+        let pp = pr
+            .f_view([b, NUM_HEADS * t, l])?
+            .f_bmm(&u.p.f_transpose(1, 2)?)?
+            .f_view([b, NUM_HEADS, t, -1])?; // (B, H, T, 56)
+        let r = u.vw.size()[1];
+        let cv =
+            u.vw.f_matmul(&wvg.f_transpose(0, 1)?)?
+                .f_view([b, r, NUM_HEADS, ch])?
+                .f_permute([0, 2, 1, 3])?; // (B, H, 56, ch)
+        let _ = out.f_add_(&pp.f_matmul(&cv)?)?;
+        let head_row =
+            |v: Tensor| -> Result<Tensor, SamError> { Ok(v.f_view([1, NUM_HEADS, 1, ch])?) };
+        let spr = pr.f_sum_dim_intlist([-1i64].as_slice(), true, Kind::Float)?;
+        let spm = pr
+            .f_mul(&mu1)?
+            .f_sum_dim_intlist([-1i64].as_slice(), true, Kind::Float)?;
+        let _ = out.f_add_(&spr.f_mul(&head_row(wvg.f_mv(f.b1)?)?)?)?;
+        let _ = out.f_sub_(&spm.f_mul(&head_row(wvg.f_sum_dim_intlist(
+            ones,
+            false,
+            Kind::Float,
+        )?)?)?)?;
+        let _ = out.f_add_(&head_row(self.v.weight.f_mv(f.beta)?.f_add(&self.v.bias)?)?)?;
+        let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
+        self.out.forward(&out)
+    }
+
+    /// [`Attention::tokens_to_image`] on the image tokens after the second block,
+    /// `keys₂ = r₂ ⊙ (keys₁ + P₂ᵀV₂ + b₂ − μ₂)Γ₂ + β₂` with `keys₁` as in
+    /// [`Attention::tokens_to_image_factored`] (keys `keys₂ + pos`, values `keys₂`): the same
+    /// expansion one level deeper, through the 2 × 56 ranks of both updates and the shared
+    /// projections `src·(W_kΓ₂Γ₁)ᵀ`, `pos·W_kᵀ`, `src·(W_vΓ₂Γ₁)ᵀ` of [`ImageSide`]. The constant
+    /// `q·(W_kβ₂ + b_k)` is dropped (it cancels in the softmax). Same values up to float
+    /// rounding.
+    fn tokens_to_image_factored2(
+        &self,
+        q: &Tensor,
+        f: &FirstKeys,
+        u2: &KeyUpdate,
+        second: &TwoWayBlock,
+    ) -> Result<Tensor, SamError> {
+        let s = q.size();
+        let (b, t) = (s[0], s[1]);
+        let ch = self.internal / NUM_HEADS;
+        let l = f.side.src.size()[1];
+        let u1 = f.update;
+        let (g2, beta2, b2) = (
+            &second.norm4.weight,
+            &second.norm4.bias,
+            &second.i2t.out.bias,
+        );
+        let row = |u: &KeyUpdate| -> Result<(Tensor, Tensor), SamError> {
+            Ok((u.rstd.f_view([b, 1, 1, l])?, u.mean.f_view([b, 1, 1, l])?))
+        };
+        let (r1, mu1) = row(u1)?;
+        let (r2, mu2) = row(u2)?;
+        let ones = [1i64].as_slice();
+        let rowsum = |w: &Tensor| w.f_sum_dim_intlist(ones, false, Kind::Float);
+        let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
+        let wk2 = self.k.weight.f_mul(g2)?;
+        let wk12 = wk2.f_mul(f.gamma)?;
+        let mut sc = head_matmul(&qh, &f.side.fin_ks)?;
+        let _ = sc.f_add_(&rank_scores(u1, &wk12, &qh)?)?;
+        let _ = sc.f_add_(&head_dot(&qh, wk12.f_mv(f.b1)?)?)?;
+        let _ = sc.f_sub_(&mu1.f_mul(&head_dot(&qh, rowsum(&wk12)?)?)?)?;
+        let _ = sc.f_mul_(&r1)?;
+        let _ = sc.f_add_(&head_dot(&qh, wk2.f_mv(&f.beta.f_add(b2)?)?)?)?;
+        let _ = sc.f_add_(&rank_scores(u2, &wk2, &qh)?)?;
+        let _ = sc.f_sub_(&mu2.f_mul(&head_dot(&qh, rowsum(&wk2)?)?)?)?;
+        let _ = sc.f_mul_(&r2)?;
+        let _ = sc.f_add_(&head_matmul(&qh, &f.side.fin_kp)?)?;
+        let p = sc
+            .f_div_scalar((ch as f64).sqrt())?
+            .f_softmax(-1, Kind::Float)?; // (B, H, T, L)
+        let wv2 = self.v.weight.f_mul(g2)?;
+        let wv12 = wv2.f_mul(f.gamma)?;
+        let last = [-1i64].as_slice();
+        let pr2 = p.f_mul(&r2)?;
+        let pr12 = pr2.f_mul(&r1)?;
+        let s12 = pr12.f_sum_dim_intlist(last, true, Kind::Float)?;
+        let s12m = pr12
+            .f_mul(&mu1)?
+            .f_sum_dim_intlist(last, true, Kind::Float)?;
+        let s2 = pr2.f_sum_dim_intlist(last, true, Kind::Float)?;
+        let s2m = pr2
+            .f_mul(&mu2)?
+            .f_sum_dim_intlist(last, true, Kind::Float)?;
+        let mut out = head_matmul(&pr12, &f.side.fin_vs.f_transpose(2, 3)?)?;
+        let _ = out.f_add_(&rank_values(u1, &wv12, &pr12)?)?;
+        let _ = out.f_add_(&s12.f_mul(&head_row(wv12.f_mv(f.b1)?)?)?)?;
+        let _ = out.f_sub_(&s12m.f_mul(&head_row(rowsum(&wv12)?)?)?)?;
+        let _ = out.f_add_(&s2.f_mul(&head_row(wv2.f_mv(&f.beta.f_add(b2)?)?)?)?)?;
+        let _ = out.f_add_(&rank_values(u2, &wv2, &pr2)?)?;
+        let _ = out.f_sub_(&s2m.f_mul(&head_row(rowsum(&wv2)?)?)?)?;
+        let _ = out.f_add_(&head_row(self.v.weight.f_mv(beta2)?.f_add(&self.v.bias)?)?)?;
+        let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
+        self.out.forward(&out)
+    }
+
     /// Image queries (`xq` = keys + PE, `(B, L, 256)` or `(1, L, 256)` shared) attending to
     /// the tokens (`k`, `v`: `(B, T, 256)`), with the query and output projections moved to
     /// the token side: `(W_q x + b_q)·k = x·(W_qᵀ k) + b_q·k` and
@@ -241,11 +375,17 @@ impl Attention {
     /// Returns the two factors of the result before the output bias: the attention `P`
     /// `(B, H·T, L)` and the projected values `VW` `(B, H·T, 256)`; the output is
     /// `Pᵀ·VW + b_o`, an update of rank ≤ H·T of the image tokens.
+    ///
+    /// With `first`, the image queries are the first block's output `keys₁ + pos` in factored
+    /// form ([`FirstKeys::scores`]) and only the shape of `xq` is read; with `shared_q`, the
+    /// image queries are shared by the batch and already projected (`(1, H, ch, L)`).
     fn image_to_tokens_parts(
         &self,
         xq: &Tensor,
         k: &Tensor,
         v: &Tensor,
+        first: Option<&FirstKeys>,
+        shared_q: Option<&Tensor>,
     ) -> Result<(Tensor, Tensor), SamError> {
         let s = k.size();
         let (b, t) = (s[0], s[1]);
@@ -255,18 +395,21 @@ impl Attention {
         let l = xq.size()[1];
         // Scores laid out (B, H·T, L) so that the softmax over the T tokens of each head runs
         // along a non-innermost axis with the L image positions vectorised.
-        let scores = if xq.size()[0] == 1 && b > 1 {
-            // Shared image queries: projected once (W_q x + b_q, (1, H, ch, L)), then 16
-            // channels per head and prompt instead of 256.
-            let qi = self
-                .q
-                .forward(xq)?
-                .f_view([1, l, NUM_HEADS, ch])?
-                .f_permute([0, 2, 3, 1])?;
-            kh.f_matmul(&qi)?.f_view([b, NUM_HEADS * t, l])?
+        let scores = if let Some(f) = first {
+            f.scores(
+                &kh,
+                &self.q.weight,
+                Some(&self.q.bias),
+                &f.side.i2t_qs,
+                &f.side.i2t_qp,
+            )?
+        } else if let Some(qi) = shared_q {
+            // Shared image queries, projected once (W_q x + b_q, (1, H, ch, L)): 16 channels
+            // per head and prompt instead of 256.
+            head_matmul(&kh, qi)?.f_view([b, NUM_HEADS * t, l])?
         } else {
             let wq = Self::per_head(&self.q.weight, self.internal)?.f_unsqueeze(0)?; // (1, H, ch, 256)
-            // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
+                                                                                     // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
             let at = kh.f_matmul(&wq)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
             let c = kh
                 .f_matmul(&self.q.bias.f_view([1, NUM_HEADS, ch, 1])?)?
@@ -327,6 +470,8 @@ impl TwoWayBlock {
         keys: &Tensor,
         query_pe: &Tensor,
         key_pe: &Tensor,
+        first: Option<&FirstKeys>,
+        shared_q: Option<&Tensor>,
     ) -> Result<(Tensor, Tensor, KeyUpdate), SamError> {
         let queries = if self.skip_first_pe {
             self.self_attn.forward(queries, queries, queries)?
@@ -337,15 +482,26 @@ impl TwoWayBlock {
         let queries = self.norm1.forward(&queries)?;
 
         let q = queries.f_add(query_pe)?;
-        let k = keys.f_add(key_pe)?;
-        let queries = queries.f_add(&self.t2i.tokens_to_image(&q, &k, keys)?)?;
+        // keys + PE is only needed when the image tokens are not in factored form (the
+        // factored attentions read only its shape).
+        let k = match first {
+            Some(_) => keys.shallow_clone(),
+            None => keys.f_add(key_pe)?,
+        };
+        let attn = match first {
+            Some(f) => self.t2i.tokens_to_image_factored(&q, f)?,
+            None => self.t2i.tokens_to_image(&q, &k, keys)?,
+        };
+        let queries = queries.f_add(&attn)?;
         let queries = self.norm2.forward(&queries)?;
 
         let mlp = self.lin2.forward(&self.lin1.forward(&queries)?.f_relu()?)?;
         let queries = self.norm3.forward(&queries.f_add(&mlp)?)?;
 
         let q = queries.f_add(query_pe)?;
-        let (p, vw) = self.i2t.image_to_tokens_parts(&k, &q, &queries)?;
+        let (p, vw) = self
+            .i2t
+            .image_to_tokens_parts(&k, &q, &queries, first, shared_q)?;
         let update = p
             .f_transpose(1, 2)?
             .f_matmul(&vw)?
@@ -415,10 +571,7 @@ impl Up0Factors {
             Ok(v.f_view([1, EMBED_DIM])?.f_matmul(m)?.f_view([EMBED_DIM])?)
         };
         let e1 = row(&layers[0].i2t.out.bias, &m12)?;
-        let e2 = row(
-            &layers[0].norm4.bias.f_add(&layers[1].i2t.out.bias)?,
-            &m2,
-        )?;
+        let e2 = row(&layers[0].norm4.bias.f_add(&layers[1].i2t.out.bias)?, &m2)?;
         let e3 = row(&layers[1].norm4.bias, w0)?.f_add(&b0.f_repeat([4])?)?;
         Ok(Self {
             c12: m12.f_sum_dim_intlist([0i64].as_slice(), false, Kind::Float)?,
@@ -430,6 +583,164 @@ impl Up0Factors {
             e3,
         })
     }
+}
+
+/// The prompt-independent tensors of the decoder for one image (embedding, dense prompt and
+/// positional encoding), computed once and shared by every prompt batch: projections are
+/// `(1, H, ch, L)`.
+#[derive(Debug)]
+pub(crate) struct ImageSide {
+    /// `src` = image embedding + dense prompt, `(1, L, 256)`.
+    src: Tensor,
+    /// Positional encoding, `(1, L, 256)`.
+    pos: Tensor,
+    /// First block, image-to-token queries `W_q(src + pos) + b_q`.
+    l0_q: Tensor,
+    /// Second block, token-to-image: `src·(W_kΓ₁)ᵀ`, `pos·W_kᵀ`, `src·(W_vΓ₁)ᵀ`.
+    t2i_ks: Tensor,
+    t2i_kp: Tensor,
+    t2i_vs: Tensor,
+    /// Second block, image-to-token: `src·(W_qΓ₁)ᵀ`, `pos·W_qᵀ`.
+    i2t_qs: Tensor,
+    i2t_qp: Tensor,
+    /// `src·Γ₁Γ₂W0 + b₁Γ₁Γ₂W0` `(1, L, 256)` ([`MaskDecoder::upscale_first`]).
+    up: Tensor,
+    /// Final attention: `src·(W_kΓ₂Γ₁)ᵀ`, `pos·W_kᵀ`, `src·(W_vΓ₂Γ₁)ᵀ`.
+    fin_ks: Tensor,
+    fin_kp: Tensor,
+    fin_vs: Tensor,
+}
+
+/// The image tokens after the first block, in factored form (see
+/// [`Attention::tokens_to_image_factored`]).
+struct FirstKeys<'a> {
+    side: &'a ImageSide,
+    update: &'a KeyUpdate,
+    /// The first block's norm4 weight Γ₁ and bias β₁, and its image-to-token output bias b₁.
+    gamma: &'a Tensor,
+    beta: &'a Tensor,
+    b1: &'a Tensor,
+}
+
+impl FirstKeys<'_> {
+    /// `(1, L, 256)·Wᵀ` of a shared image-side tensor → `(1, H, ch, L)`.
+    fn per_image(x: &Tensor, w: &Tensor) -> Result<Tensor, SamError> {
+        let l = x.size()[1];
+        let ch = w.size()[0] / NUM_HEADS;
+        Ok(x.f_matmul(&w.f_transpose(0, 1)?)?
+            .f_view([1, l, NUM_HEADS, ch])?
+            .f_permute([0, 2, 3, 1])?)
+    }
+
+    /// Scores `(B, H·T, L)` (before the 1/√ch scale) of per-head token vectors `th`
+    /// `(B, H, T, ch)` against the image tokens `keys₁ + pos` projected by `w` (with `bias`,
+    /// or without it when `bias` is `None`: a constant over positions), through the factors.
+    /// `src_proj`, `pos_proj`: `src·(WΓ₁)ᵀ` and `pos·Wᵀ` as `(1, H, ch, L)` ([`ImageSide`]).
+    fn scores(
+        &self,
+        th: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+        src_proj: &Tensor,
+        pos_proj: &Tensor,
+    ) -> Result<Tensor, SamError> {
+        let s = th.size();
+        let (b, t, ch) = (s[0], s[2], s[3]);
+        let l = self.side.src.size()[1];
+        let u = self.update;
+        let r = u.vw.size()[1];
+        let wg = w.f_mul(self.gamma)?;
+        let head_col =
+            |v: Tensor| -> Result<Tensor, SamError> { Ok(v.f_view([1, NUM_HEADS, ch, 1])?) };
+        let ck =
+            u.vw.f_matmul(&wg.f_transpose(0, 1)?)?
+                .f_view([b, r, NUM_HEADS, ch])?
+                .f_permute([0, 2, 1, 3])?; // (B, H, 56, ch)
+        let cq = ck
+            .f_matmul(&th.f_transpose(2, 3)?)? // (B, H, 56, T)
+            .f_permute([0, 1, 3, 2])?
+            .f_reshape([b, NUM_HEADS * t, r])?;
+        let upd = cq.f_bmm(&u.p)?.f_view([b, NUM_HEADS, t, l])?;
+        let ones = [1i64].as_slice();
+        let kb = th.f_matmul(&head_col(wg.f_mv(self.b1)?)?)?; // (B, H, T, 1)
+        let k1 = th.f_matmul(&head_col(wg.f_sum_dim_intlist(
+            ones,
+            false,
+            Kind::Float,
+        )?)?)?;
+        let mut inner = head_matmul(th, src_proj)?;
+        let _ = inner.f_add_(&upd)?;
+        let _ = inner.f_add_(&kb)?;
+        let _ = inner.f_sub_(&u.mean.f_view([b, 1, 1, l])?.f_mul(&k1)?)?;
+        let _ = inner.f_mul_(&u.rstd.f_view([b, 1, 1, l])?)?;
+        let _ = inner.f_add_(&head_matmul(th, pos_proj)?)?;
+        if let Some(bias) = bias {
+            let c = w.f_mv(self.beta)?.f_add(bias)?;
+            let _ = inner.f_add_(&th.f_matmul(&head_col(c)?)?)?;
+        }
+        Ok(inner.f_view([b, NUM_HEADS * t, l])?)
+    }
+}
+
+/// Scores `(B, H, T, L)` of per-head token vectors `th` `(B, H, T, ch)` against an update
+/// `Pᵀ·VW` projected by `w` `(internal, 256)`: `Pᵀ·(VW·wᵀ·th)` through the update's ranks.
+fn rank_scores(u: &KeyUpdate, w: &Tensor, th: &Tensor) -> Result<Tensor, SamError> {
+    let s = th.size();
+    let (b, t, ch) = (s[0], s[2], s[3]);
+    let l = u.p.size()[2];
+    let r = u.vw.size()[1];
+    let ck =
+        u.vw.f_matmul(&w.f_transpose(0, 1)?)?
+            .f_view([b, r, NUM_HEADS, ch])?
+            .f_permute([0, 2, 1, 3])?; // (B, H, r, ch)
+    let cq = ck
+        .f_matmul(&th.f_transpose(2, 3)?)? // (B, H, r, T)
+        .f_permute([0, 1, 3, 2])?
+        .f_reshape([b, NUM_HEADS * t, r])?;
+    Ok(cq.f_bmm(&u.p)?.f_view([b, NUM_HEADS, t, l])?)
+}
+
+/// `Σ_r p(r) (Pᵀ·VW·wᵀ)(r)` per head, `(B, H, T, ch)`, for weights `p` `(B, H, T, L)`.
+fn rank_values(u: &KeyUpdate, w: &Tensor, p: &Tensor) -> Result<Tensor, SamError> {
+    let s = p.size();
+    let (b, t, l) = (s[0], s[2], s[3]);
+    let r = u.vw.size()[1];
+    let ch = w.size()[0] / NUM_HEADS;
+    let pp = p
+        .f_view([b, NUM_HEADS * t, l])?
+        .f_bmm(&u.p.f_transpose(1, 2)?)?
+        .f_view([b, NUM_HEADS, t, r])?;
+    let cv =
+        u.vw.f_matmul(&w.f_transpose(0, 1)?)?
+            .f_view([b, r, NUM_HEADS, ch])?
+            .f_permute([0, 2, 1, 3])?; // (B, H, r, ch)
+    Ok(pp.f_matmul(&cv)?)
+}
+
+/// `a` `(B, H, M, K)` times a shared per-head `x` `(1, H, K, N)` as one `H`-batched product
+/// `(H, B·M, K) × (H, K, N)` (a broadcast `matmul` would copy `x` B times); `(B, H, M, N)`.
+fn head_matmul(a: &Tensor, x: &Tensor) -> Result<Tensor, SamError> {
+    let s = a.size();
+    let (b, h, m, k) = (s[0], s[1], s[2], s[3]);
+    let n = x.size()[3];
+    let a2 = a.f_permute([1, 0, 2, 3])?.f_reshape([h, b * m, k])?;
+    Ok(a2
+        .f_bmm(&x.f_select(0, 0)?)?
+        .f_view([h, b, m, n])?
+        .f_permute([1, 0, 2, 3])?
+        .f_contiguous()?)
+}
+
+/// Per-head dot products `th_h · v_h` `(B, H, T, 1)` with a vector `v` `(internal,)`.
+fn head_dot(th: &Tensor, v: Tensor) -> Result<Tensor, SamError> {
+    let ch = th.size()[3];
+    Ok(th.f_matmul(&v.f_view([1, NUM_HEADS, ch, 1])?)?)
+}
+
+/// A vector `(internal,)` as per-head rows `(1, H, 1, ch)`.
+fn head_row(v: Tensor) -> Result<Tensor, SamError> {
+    let ch = v.size()[0] / NUM_HEADS;
+    Ok(v.f_view([1, NUM_HEADS, 1, ch])?)
 }
 
 /// A 3-layer MLP with ReLU between layers (`MLP` of `mask_decoder.py`).
@@ -572,14 +883,69 @@ impl MaskDecoder {
         output: MaskOutput,
     ) -> Result<(Tensor, Tensor), SamError> {
         let (masks, iou, _) =
-            self.forward_filtered(image_embedding, image_pe, sparse, dense, output, None)?;
+            self.forward_filtered(image_embedding, image_pe, sparse, dense, output, None, None)?;
         Ok((masks, iou))
+    }
+
+    /// The prompt-independent image-side tensors of one image ([`ImageSide`]).
+    pub(crate) fn image_side(
+        &self,
+        image_embedding: &Tensor,
+        image_pe: &Tensor,
+        dense: &Tensor,
+    ) -> Result<ImageSide, SamError> {
+        let src = image_embedding
+            .f_add(dense)?
+            .f_flatten(2, -1)?
+            .f_permute([0, 2, 1])?
+            .f_contiguous()?;
+        let pos = image_pe
+            .f_flatten(2, -1)?
+            .f_permute([0, 2, 1])?
+            .f_contiguous()?;
+        let l0 = &self.layers[0];
+        let l1 = &self.layers[1];
+        let g1 = &l0.norm4.weight;
+        let g2 = &l1.norm4.weight;
+        let fa = &self.final_attn;
+        let l = src.size()[1];
+        let ch = l0.i2t.internal / NUM_HEADS;
+        let l0_q = l0
+            .i2t
+            .q
+            .forward(&src.f_add(&pos)?)?
+            .f_view([1, l, NUM_HEADS, ch])?
+            .f_permute([0, 2, 3, 1])?
+            .f_contiguous()?;
+        let proj = |x: &Tensor, w: &Tensor, gamma: bool| -> Result<Tensor, SamError> {
+            let w = if gamma {
+                w.f_mul(g1)?
+            } else {
+                w.shallow_clone()
+            };
+            Ok(FirstKeys::per_image(x, &w)?.f_contiguous()?)
+        };
+        Ok(ImageSide {
+            t2i_ks: proj(&src, &l1.t2i.k.weight, true)?,
+            t2i_kp: proj(&pos, &l1.t2i.k.weight, false)?,
+            t2i_vs: proj(&src, &l1.t2i.v.weight, true)?,
+            i2t_qs: proj(&src, &l1.i2t.q.weight, true)?,
+            i2t_qp: proj(&pos, &l1.i2t.q.weight, false)?,
+            up: src.f_matmul(&self.up0_fact.m12)?.f_add(&self.up0_fact.e1)?,
+            fin_ks: proj(&src, &fa.k.weight.f_mul(g2)?, true)?,
+            fin_kp: proj(&pos, &fa.k.weight, false)?,
+            fin_vs: proj(&src, &fa.v.weight.f_mul(g2)?, true)?,
+            l0_q,
+            src,
+            pos,
+        })
     }
 
     /// As [`MaskDecoder::forward`], with masks only for the prompts of which at least one
     /// output has a predicted IoU above `iou_above` (the IoU head reads the tokens only, so
     /// the upscaling of the other prompts can be skipped). Returns the masks `(K, M, 256, 256)`
     /// of the K kept prompts, the IoUs `(B, M)` of all, and the kept prompt indices.
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn forward_filtered(
         &self,
         image_embedding: &Tensor,
@@ -588,6 +954,42 @@ impl MaskDecoder {
         dense: &Tensor,
         output: MaskOutput,
         iou_above: Option<f32>,
+        side: Option<&ImageSide>,
+    ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
+        let computed;
+        let side = match side {
+            Some(s) => s,
+            None => {
+                computed = self.image_side(image_embedding, image_pe, dense)?;
+                &computed
+            }
+        };
+        let b = sparse.size()[0];
+        if b <= PROMPT_CHUNK {
+            return self.forward_chunk(sparse, output, iou_above, side);
+        }
+        // In chunks of prompts: the same values; every temporary stays small enough to be
+        // reused by the allocator instead of being mapped and page-faulted afresh.
+        let (mut masks, mut ious, mut kept) = (Vec::new(), Vec::new(), Vec::new());
+        let mut start = 0;
+        while start < b {
+            let n = PROMPT_CHUNK.min(b - start);
+            let (m, iou, k) =
+                self.forward_chunk(&sparse.f_narrow(0, start, n)?, output, iou_above, side)?;
+            masks.push(m);
+            ious.push(iou);
+            kept.extend(k.into_iter().map(|i| i + start));
+            start += n;
+        }
+        Ok((Tensor::f_cat(&masks, 0)?, Tensor::f_cat(&ious, 0)?, kept))
+    }
+
+    fn forward_chunk(
+        &self,
+        sparse: &Tensor,
+        output: MaskOutput,
+        iou_above: Option<f32>,
+        side: &ImageSide,
     ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
         let b = sparse.size()[0];
         let tokens = Tensor::f_cat(
@@ -601,27 +1003,37 @@ impl MaskDecoder {
         )?;
         // Image side: (1, 4096, 256) shared by the batch until the first image-to-token
         // attention makes it prompt-dependent.
-        let src = image_embedding.f_add(dense)?;
-        let mut keys = src.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
-        let key_pe = image_pe.f_flatten(2, -1)?.f_permute([0, 2, 1])?;
-        let src_flat = keys.shallow_clone();
+        let keys = side.src.shallow_clone();
+        let key_pe = side.pos.shallow_clone();
         let mut queries = tokens.shallow_clone();
         let mut updates = Vec::with_capacity(2);
         {
             let _s = tracing::trace_span!("sam.decoder.transformer", batch = b).entered();
-            for layer in &self.layers {
-                let (q, k, u) = layer.forward(&queries, &keys, &tokens, &key_pe)?;
-                queries = q;
-                keys = k;
-                updates.push(u);
-            }
+            let l0 = &self.layers[0];
+            let shared_q = (b > 1).then_some(&side.l0_q);
+            let (q, k, u0) = l0.forward(&queries, &keys, &tokens, &key_pe, None, shared_q)?;
+            let first = FirstKeys {
+                side,
+                update: &u0,
+                gamma: &l0.norm4.weight,
+                beta: &l0.norm4.bias,
+                b1: &l0.i2t.out.bias,
+            };
+            let (q, k, u1) =
+                self.layers[1].forward(&q, &k, &tokens, &key_pe, Some(&first), None)?;
+            // The image tokens themselves (`k`) are not read again: the final attention and
+            // the upscaling go through the factors.
+            drop(k);
             // Only the IoU and mask tokens are read after the final attention.
             let n_out = 1 + NUM_MASK_TOKENS;
-            let q = queries.f_narrow(1, 0, n_out)?;
+            let q = q.f_narrow(1, 0, n_out)?;
             let qpe = q.f_add(&tokens.f_narrow(1, 0, n_out)?)?;
-            let k = keys.f_add(&key_pe)?;
-            let attn = self.final_attn.tokens_to_image(&qpe, &k, &keys)?;
+            let attn =
+                self.final_attn
+                    .tokens_to_image_factored2(&qpe, &first, &u1, &self.layers[1])?;
             queries = self.norm_final.forward(&q.f_add(&attn)?)?;
+            updates.push(u0);
+            updates.push(u1);
         }
         let (first, count) = output.range();
         let iou_out = queries.f_select(1, 0)?;
@@ -669,11 +1081,7 @@ impl MaskDecoder {
             ));
         }
         let _s = tracing::trace_span!("sam.decoder.upscale", batch = kept.len()).entered();
-        // src·Γ1Γ2·W0 (+ the constant of the first block), shared by the prompts.
-        let shared = src_flat
-            .f_matmul(&self.up0_fact.m12)?
-            .f_add(&self.up0_fact.e1)?;
-        let masks = self.upscale(&shared, &u0, &u1, &hyper)?;
+        let masks = self.upscale(&side.up, &u0, &u1, &hyper)?;
         Ok((masks, iou, kept))
     }
 

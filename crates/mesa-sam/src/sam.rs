@@ -5,7 +5,7 @@ use std::path::Path;
 use mesa_core::RgbImage;
 use tch::{Device, Kind, Tensor};
 
-use crate::decoder::{check_embedding, MaskDecoder, MaskOutput, PromptEncoder};
+use crate::decoder::{check_embedding, ImageSide, MaskDecoder, MaskOutput, PromptEncoder};
 use crate::encoder::TinyVit;
 use crate::preprocess::{postprocess_masks, preprocess, InputFrame, ResizeMode};
 use crate::weights::{resolve_weights_path, WeightStore};
@@ -252,6 +252,30 @@ impl MobileSam {
         output: MaskOutput,
         iou_above: f32,
     ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
+        self.decode_filtered_with(image, None, points, boxes, output, iou_above)
+    }
+
+    /// The decoder's prompt-independent tensors of `image`, to share between
+    /// [`MobileSam::decode_filtered_with`] calls on the same image.
+    pub(crate) fn decoder_side(&self, image: &ImageEmbedding) -> Result<ImageSide, SamError> {
+        let _guard = tch::no_grad_guard();
+        check_embedding(&image.embedding, self.device)?;
+        let dense = MaskDecoder::no_mask_dense(&self.prompt)?;
+        self.decoder
+            .image_side(&image.embedding, self.prompt.dense_pe(), &dense)
+    }
+
+    /// [`MobileSam::decode_filtered`] with the image side computed beforehand
+    /// ([`MobileSam::decoder_side`] of the same `image`) or, when `None`, here.
+    pub(crate) fn decode_filtered_with(
+        &self,
+        image: &ImageEmbedding,
+        side: Option<&ImageSide>,
+        points: Option<(&Tensor, &Tensor)>,
+        boxes: Option<&Tensor>,
+        output: MaskOutput,
+        iou_above: f32,
+    ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
         let _guard = tch::no_grad_guard();
         check_embedding(&image.embedding, self.device)?;
         let sparse = self.prompt.embed(points, boxes)?;
@@ -263,6 +287,7 @@ impl MobileSam {
             &dense,
             output,
             Some(iou_above),
+            side,
         )
     }
 
