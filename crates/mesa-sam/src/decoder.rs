@@ -3,8 +3,8 @@
 //!
 //! The decoder runs a batch of prompts against one image embedding. The image side (embedding +
 //! dense prompt, positional encoding, and their projections) is the same for every prompt, so
-//! it is computed once ([`ImageSide`]); the prompt-dependent changes of the image tokens are
-//! kept as low-rank updates with LayerNorm row statistics ([`KeyUpdate`]) and later projections
+//! it is computed once (`ImageSide`); the prompt-dependent changes of the image tokens are
+//! kept as low-rank updates with LayerNorm row statistics (`KeyUpdate`) and later projections
 //! go through them (the reference repeats the embedding per prompt); the result is the same up
 //! to float rounding.
 
