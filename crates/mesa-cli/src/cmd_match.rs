@@ -294,46 +294,6 @@ pub fn similarity_factory(
     if !(0.0..=1.0).contains(&gate_coverage) {
         anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
     }
-    if kind == SimilarityKind::Lighterglue {
-        let config = MatchShareConfig {
-            kappa: options.kappa,
-            calibration: card.matcher_calibration_for("lighterglue"),
-        };
-        config
-            .validate()
-            .map_err(|e| anyhow::anyhow!("--kappa {}: {e}", options.kappa))?;
-        let mut matcher = mesa_lightglue::XFeatLighterGlue::load(None, None, dev)?;
-        matcher.top_k = options.evidence_top_k as usize;
-        matcher.warm_up(graph_frame)?;
-        let matcher = Arc::new(matcher);
-        let weighted = options.evidence_weighted;
-        return Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
-            let backend = |message: String| CoreError::Backend {
-                backend: "lighterglue".into(),
-                message,
-            };
-            let m = matcher
-                .match_images(i0, i1)
-                .map_err(|e| backend(e.to_string()))?;
-            let evidence = PointMatchEvidence::new(
-                m.iter().map(|c| [c.x0, c.y0]).collect(),
-                m.iter().map(|c| [c.x1, c.y1]).collect(),
-                m.iter()
-                    .map(|c| {
-                        if weighted {
-                            c.score.clamp(0.0, 1.0)
-                        } else {
-                            1.0
-                        }
-                    })
-                    .collect(),
-            )
-            .map_err(|e| backend(e.to_string()))?;
-            let s = MatchShareSimilarity::new(evidence, config, "lighterglue")
-                .map_err(|e| backend(e.to_string()))?;
-            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
-        }));
-    }
     // Every backend's calibration (raw score → [0, 1] with true ≈ 1, false ≈ 0) is fitted on
     // validation pairs and stored in the model card.
     let area = card.area;
@@ -342,16 +302,22 @@ pub fn similarity_factory(
         ..card.coverage
     };
     let descriptor_calibration = card.matcher_calibration_for(&calibration_key("descriptor", mode));
-    let weights = mesa_similarity::xfeat::default_weights();
-    let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
-    // One-time libtorch set-up at load time rather than inside the first pair's timings.
-    backbone.warm_up(graph_frame.width, graph_frame.height)?;
+    // The dense backbone of the learned, coverage and descriptor backends, loaded only for them.
+    let load_backbone = || -> anyhow::Result<_> {
+        let weights = mesa_similarity::xfeat::default_weights();
+        let backbone = Arc::new(mesa_similarity::xfeat::load(&weights, dev)?);
+        // One-time libtorch set-up at load time rather than inside the first pair's timings.
+        backbone.warm_up(graph_frame.width, graph_frame.height)?;
+        Ok(backbone)
+    };
     let backend = |e: mesa_similarity::SimilarityError| CoreError::Backend {
         backend: "similarity".into(),
         message: e.to_string(),
     };
     Ok(match kind {
+        SimilarityKind::Lighterglue => lighterglue_factory(card, dev, graph_frame, options)?,
         SimilarityKind::Learned => {
+            let backbone = load_backbone()?;
             let model = Arc::new(LearnedModel::load(model_dir, dev).with_context(|| {
                 format!(
                     "loading the learned similarity from {}",
@@ -368,25 +334,78 @@ pub fn similarity_factory(
                 Ok(Box::new(s) as Box<dyn AreaSimilarity>)
             })
         }
-        SimilarityKind::Coverage => Box::new(move |i0: &RgbImage, i1: &RgbImage| {
-            let s = CoverageSimilarity::new(Arc::clone(&backbone), i0, i1, area, mode, coverage)
+        SimilarityKind::Coverage => {
+            let backbone = load_backbone()?;
+            Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+                let s =
+                    CoverageSimilarity::new(Arc::clone(&backbone), i0, i1, area, mode, coverage)
+                        .map_err(backend)?;
+                Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+            })
+        }
+        SimilarityKind::Descriptor => {
+            let backbone = load_backbone()?;
+            Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+                let s = DescriptorSimilarity::new(
+                    Arc::clone(&backbone),
+                    i0,
+                    i1,
+                    area,
+                    mode,
+                    descriptor_calibration,
+                )
                 .map_err(backend)?;
-            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
-        }),
-        SimilarityKind::Lighterglue => unreachable!("handled above"),
-        SimilarityKind::Descriptor => Box::new(move |i0: &RgbImage, i1: &RgbImage| {
-            let s = DescriptorSimilarity::new(
-                Arc::clone(&backbone),
-                i0,
-                i1,
-                area,
-                mode,
-                descriptor_calibration,
-            )
-            .map_err(backend)?;
-            Ok(Box::new(s) as Box<dyn AreaSimilarity>)
-        }),
+                Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+            })
+        }
     })
+}
+
+/// The `lighterglue` similarity: one XFeat + LighterGlue pass per pair on the graph-frame images
+/// (no dense backbone), scored by [`MatchShareSimilarity`].
+fn lighterglue_factory(
+    card: &ModelCard,
+    dev: Device,
+    graph_frame: Size,
+    options: &MatchOptions,
+) -> anyhow::Result<SimilarityFactory> {
+    let config = MatchShareConfig {
+        kappa: options.kappa,
+        calibration: card.matcher_calibration_for("lighterglue"),
+    };
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("--kappa {}: {e}", options.kappa))?;
+    let mut matcher = mesa_lightglue::XFeatLighterGlue::load(None, None, dev)?;
+    matcher.top_k = options.evidence_top_k as usize;
+    matcher.warm_up(graph_frame)?;
+    let weighted = options.evidence_weighted;
+    Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+        let backend = |message: String| CoreError::Backend {
+            backend: "lighterglue".into(),
+            message,
+        };
+        let m = matcher
+            .match_images(i0, i1)
+            .map_err(|e| backend(e.to_string()))?;
+        let evidence = PointMatchEvidence::new(
+            m.iter().map(|c| [c.x0, c.y0]).collect(),
+            m.iter().map(|c| [c.x1, c.y1]).collect(),
+            m.iter()
+                .map(|c| {
+                    if weighted {
+                        c.score.clamp(0.0, 1.0)
+                    } else {
+                        1.0
+                    }
+                })
+                .collect(),
+        )
+        .map_err(|e| backend(e.to_string()))?;
+        let s = MatchShareSimilarity::new(evidence, config, "lighterglue")
+            .map_err(|e| backend(e.to_string()))?;
+        Ok(Box::new(s) as Box<dyn AreaSimilarity>)
+    }))
 }
 
 /// The pipeline configuration from the arguments.

@@ -74,8 +74,8 @@ fn missing_or_corrupt_image_exits_2_naming_it() {
 }
 
 /// `--segmenter sam` on a drawn image (a 4×4 prompt grid keeps it fast): the red rectangle comes
-/// out as a mask, in the graph frame, readable by `mesa masks`; a missing weights file exits 1
-/// (a setup fault, not bad input) naming the file and `cargo xtask setup`.
+/// out as a mask, in the graph frame, readable by `mesa masks`; a missing weights file fails
+/// (non-zero exit, no panic) naming the file and `cargo xtask setup`.
 #[test]
 fn sam_segments_a_drawn_image_and_names_missing_weights() {
     let d = tmp("sam");

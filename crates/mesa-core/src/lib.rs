@@ -13,6 +13,7 @@ pub mod frame;
 pub mod image;
 pub mod mask;
 pub mod traits;
+pub mod weights;
 
 /// The shipped learned-similarity model folder, relative to the project root (weights +
 /// `card.json`; read by `mesa match` and `cargo xtask eval similarity`).

@@ -14,8 +14,8 @@ use crate::{LightGlueError, LighterGlue};
 pub const DEFAULT_TOP_K: usize = 4096;
 
 /// Matches two XFeat feature sets with LighterGlue; correspondences in mesa-core's continuous
-/// image frame (pixel `i` covers `[i, i + 1)`: XFeat's keypoint `x` + `scale / 2`, as
-/// `mesa_xfeat::match_mnn_image_frame`), scored by LighterGlue's match confidence.
+/// image frame ([`mesa_xfeat::to_image_frame`], as `mesa_xfeat::match_mnn_image_frame`), scored
+/// by LighterGlue's match confidence.
 pub fn match_features_image_frame(
     lighterglue: &LighterGlue,
     f0: &Features,
@@ -30,12 +30,7 @@ pub fn match_features_image_frame(
         f1.image_size,
     )?;
     let mut c = m.correspondences(&f0.keypoints, &f1.keypoints)?;
-    for m in &mut c {
-        m.x0 += f0.scale[0] / 2.0;
-        m.y0 += f0.scale[1] / 2.0;
-        m.x1 += f1.scale[0] / 2.0;
-        m.y1 += f1.scale[1] / 2.0;
-    }
+    mesa_xfeat::to_image_frame(&mut c, f0, f1);
     Ok(c)
 }
 

@@ -11,23 +11,14 @@ use crate::SamError;
 pub const WEIGHTS_FILE: &str = "mobile_sam.safetensors";
 
 /// Environment variable naming a folder that holds [`WEIGHTS_FILE`].
-pub const WEIGHTS_DIR_ENV: &str = "MESA_WEIGHTS_DIR";
+pub const WEIGHTS_DIR_ENV: &str = mesa_core::weights::WEIGHTS_DIR_ENV;
 
 /// The weights file to use: `explicit` when given, else `$MESA_WEIGHTS_DIR/mobile_sam.safetensors`,
 /// else `<project root>/weights/mobile_sam.safetensors` with the project root fixed at compile time
 /// (`MESA_PROJECT_ROOT`, set by `.cargo/config.toml`), else `weights/mobile_sam.safetensors` relative
 /// to the working directory.
 pub fn resolve_weights_path(explicit: Option<&Path>) -> PathBuf {
-    if let Some(p) = explicit {
-        return p.to_path_buf();
-    }
-    if let Some(dir) = std::env::var_os(WEIGHTS_DIR_ENV).filter(|d| !d.is_empty()) {
-        return PathBuf::from(dir).join(WEIGHTS_FILE);
-    }
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(root) if !root.is_empty() => Path::new(root).join("weights").join(WEIGHTS_FILE),
-        _ => Path::new("weights").join(WEIGHTS_FILE),
-    }
+    mesa_core::weights::resolve_weights_file(WEIGHTS_FILE, explicit)
 }
 
 /// Named tensors of a weights file, checked on the way out.

@@ -469,13 +469,21 @@ pub fn match_mnn_image_frame(
     min_cossim: f32,
 ) -> Result<Vec<Correspondence>, XFeatError> {
     let mut matches = match_mnn(f0, f1, min_cossim)?;
-    for m in &mut matches {
+    to_image_frame(&mut matches, f0, f1);
+    Ok(matches)
+}
+
+/// Moves correspondences between the keypoints of `f0` and `f1` from XFeat's keypoint convention
+/// (pixel centres of the network-input grid at integers) into mesa-core's continuous image frame
+/// (pixel `i` covers `[i, i + 1)`): `x + scale/2` on each side. Any matcher of XFeat keypoints
+/// (mutual NN, LighterGlue) reports its matches through this.
+pub fn to_image_frame(matches: &mut [Correspondence], f0: &Features, f1: &Features) {
+    for m in matches {
         m.x0 += f0.scale[0] / 2.0;
         m.y0 += f0.scale[1] / 2.0;
         m.x1 += f1.scale[0] / 2.0;
         m.y1 += f1.scale[1] / 2.0;
     }
-    Ok(matches)
 }
 
 /// The built-in point matcher: XFeat sparse features + mutual nearest neighbours.
