@@ -434,7 +434,10 @@ pub struct Pipeline {
     frame: Size,
     kind: SimilarityKind,
     points: Option<Box<dyn PointMatcher>>,
-    segmenter: Box<dyn Segment>,
+    /// Loaded on the first image without masks (never when every pair brings its masks).
+    segmenter: Option<Box<dyn Segment>>,
+    segmentation: SegmenterOptions,
+    device: Device,
     segmenter_tag: String,
     mask_cache: Option<PathBuf>,
     global_collect: f32,
@@ -479,13 +482,14 @@ impl Pipeline {
         } else {
             None
         };
-        let segmenter = options.segmentation.load(frame, dev)?;
         Ok(Self {
             matcher,
             frame,
             kind,
             points,
-            segmenter,
+            segmenter: None,
+            segmentation: options.segmentation.clone(),
+            device: dev,
             segmenter_tag: options.segmentation.cache_tag(frame),
             mask_cache: None,
             global_collect: options.global_collect,
@@ -508,10 +512,6 @@ impl Pipeline {
                 let masks1 = load_masks(m1, &image1, self.frame)?;
                 self.matcher
                     .match_areas(&image0, &image1, &masks0, &masks1)?
-            }
-            None if self.mask_cache.is_none() => {
-                self.matcher
-                    .match_areas_segmenting(&image0, &image1, self.segmenter.as_ref())?
             }
             None => {
                 let t = std::time::Instant::now();
@@ -612,11 +612,24 @@ impl Pipeline {
         self
     }
 
+    /// The segmenter, loaded on first use.
+    fn segmenter(&mut self) -> anyhow::Result<&dyn Segment> {
+        let s = match self.segmenter.take() {
+            Some(s) => s,
+            None => self.segmentation.load(self.frame, self.device)?,
+        };
+        Ok(&**self.segmenter.insert(s))
+    }
+
     /// The masks of `image` (read from `path`): from the mask cache when there, else segmented
-    /// and stored there.
-    fn cached_masks(&self, path: &Path, image: &RgbImage) -> anyhow::Result<Masks> {
-        let Some(dir) = &self.mask_cache else {
-            return Ok(self.segmenter.segment_image(image)?);
+    /// (and stored there when there is a cache).
+    fn cached_masks(&mut self, path: &Path, image: &RgbImage) -> anyhow::Result<Masks> {
+        let segment = |s: &dyn Segment| {
+            s.segment_image(image)
+                .map_err(|e| anyhow::anyhow!("segmenting {}: {e}", path.display()))
+        };
+        let Some(dir) = self.mask_cache.clone() else {
+            return segment(self.segmenter()?);
         };
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         let file = dir.join(format!(
@@ -630,11 +643,8 @@ impl Pipeline {
                 Err(e) => tracing::warn!("mask cache {}: {e:#}; segmenting again", file.display()),
             }
         }
-        let masks = self
-            .segmenter
-            .segment_image(image)
-            .map_err(|e| anyhow::anyhow!("segmenting {}: {e}", path.display()))?;
-        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        let masks = segment(self.segmenter()?)?;
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
         let tmp = file.with_extension(format!("tmp{}", std::process::id()));
         mesa_masks::write_coco_rle_json(&tmp, &masks)
             .with_context(|| format!("writing {}", tmp.display()))?;
