@@ -71,6 +71,51 @@ pub enum MaskError {
         /// Extra context (e.g. how many empty masks were dropped).
         detail: String,
     },
+    /// The `.npy` file is a pickled object array (e.g. SAM's automatic-mask-generator output
+    /// saved with `np.save`, a list of dicts), which is never unpickled: it has to be converted.
+    #[error("{}: pickled object array (dtype {descr}, e.g. a list of SAM mask dicts); pickles are not read: convert it with `python tools/sam_npy_to_rle.py {} OUT.json` and load OUT.json", path.display(), path.display())]
+    PickledNpy {
+        /// The file.
+        path: PathBuf,
+        /// The dtype the header declares (`|O`).
+        descr: String,
+    },
+    /// An image file is cut short (its data ends before the format's end marker), so a lenient
+    /// decoder would invent the missing part (grey); refused as PIL and OpenCV's strict mode do.
+    #[error("{}: truncated {format}: {detail}", path.display())]
+    TruncatedImage {
+        /// The file.
+        path: PathBuf,
+        /// The format (`PNG`, `JPEG`).
+        format: &'static str,
+        /// Where the data ends.
+        detail: String,
+    },
+    /// An image's header declares a size above the loader's bound; refused before any pixel
+    /// buffer is allocated.
+    #[error("{}: image is {width}x{height} pixels, above the bound of {max_side} pixels a side and {max_pixels} pixels ({} megapixels) in all; refused before decoding", path.display(), max_pixels / 1_000_000)]
+    ImageTooLarge {
+        /// The file.
+        path: PathBuf,
+        /// Width the header declares.
+        width: u32,
+        /// Height the header declares.
+        height: u32,
+        /// Largest width or height accepted.
+        max_side: u32,
+        /// Largest pixel count accepted.
+        max_pixels: u64,
+    },
+    /// The file is an image format (or content) the loader does not decode.
+    #[error("{}: unsupported image format: {format} (supported: {supported})", path.display())]
+    UnsupportedImage {
+        /// The format recognised (e.g. `BMP`), or a description of unrecognised content.
+        format: String,
+        /// The formats that are decoded.
+        supported: &'static str,
+        /// The file.
+        path: PathBuf,
+    },
 }
 
 impl MaskError {
@@ -83,7 +128,11 @@ impl MaskError {
             | MaskError::Corrupt { path, .. }
             | MaskError::Rle { path, .. }
             | MaskError::SizeMismatch { path, .. }
-            | MaskError::NoMasks { path, .. } => path,
+            | MaskError::NoMasks { path, .. }
+            | MaskError::PickledNpy { path, .. }
+            | MaskError::TruncatedImage { path, .. }
+            | MaskError::ImageTooLarge { path, .. }
+            | MaskError::UnsupportedImage { path, .. } => path,
         }
     }
 

@@ -6,11 +6,13 @@
 //! * [`rle`]: COCO run-length encoding, compatible with pycocotools.
 //! * [`coco`]: COCO RLE JSON writing.
 //! * [`viz`]: the mask overlay picture.
+//! * [`image_file`]: strict PNG/JPEG reading (truncation, size bound, unsupported formats).
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
 pub mod coco;
 pub mod error;
+pub mod image_file;
 pub mod load;
 pub mod rle;
 pub mod viz;

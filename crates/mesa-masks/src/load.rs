@@ -708,22 +708,55 @@ fn npy_values(path: &Path, npy: npyz::NpyFile<&[u8]>) -> Result<Vec<u64>, MaskEr
     };
     let err = |e: std::io::Error| MaskError::corrupt(path, NPY, format!("cannot read data: {e}"));
     let v: Vec<u64> = match (ts.type_char(), ts.size_field()) {
-        (TypeChar::Bool, 1) => npy.into_vec::<bool>().map_err(err)?.into_iter().map(u64::from).collect(),
-        (TypeChar::Uint, 1) => npy.into_vec::<u8>().map_err(err)?.into_iter().map(u64::from).collect(),
-        (TypeChar::Uint, 2) => npy.into_vec::<u16>().map_err(err)?.into_iter().map(u64::from).collect(),
-        (TypeChar::Uint, 4) => npy.into_vec::<u32>().map_err(err)?.into_iter().map(u64::from).collect(),
+        (TypeChar::Bool, 1) => npy
+            .into_vec::<bool>()
+            .map_err(err)?
+            .into_iter()
+            .map(u64::from)
+            .collect(),
+        (TypeChar::Uint, 1) => npy
+            .into_vec::<u8>()
+            .map_err(err)?
+            .into_iter()
+            .map(u64::from)
+            .collect(),
+        (TypeChar::Uint, 2) => npy
+            .into_vec::<u16>()
+            .map_err(err)?
+            .into_iter()
+            .map(u64::from)
+            .collect(),
+        (TypeChar::Uint, 4) => npy
+            .into_vec::<u32>()
+            .map_err(err)?
+            .into_iter()
+            .map(u64::from)
+            .collect(),
         (TypeChar::Uint, 8) => npy.into_vec::<u64>().map_err(err)?,
-        (TypeChar::Int, 1) => npy.into_vec::<i8>().map_err(err)?.into_iter().map(|x| x as i64 as u64).collect(),
-        (TypeChar::Int, 2) => npy.into_vec::<i16>().map_err(err)?.into_iter().map(|x| x as i64 as u64).collect(),
-        (TypeChar::Int, 4) => npy.into_vec::<i32>().map_err(err)?.into_iter().map(|x| x as i64 as u64).collect(),
-        (TypeChar::Int, 8) => npy.into_vec::<i64>().map_err(err)?.into_iter().map(|x| x as u64).collect(),
-        (TypeChar::Object, _) => {
-            return Err(MaskError::corrupt(
-                path,
-                NPY,
-                "pickled object array (e.g. the MESA authors' list of SAM dicts); convert it with tools/sam_npy_to_rle.py",
-            ))
-        }
+        (TypeChar::Int, 1) => npy
+            .into_vec::<i8>()
+            .map_err(err)?
+            .into_iter()
+            .map(|x| x as i64 as u64)
+            .collect(),
+        (TypeChar::Int, 2) => npy
+            .into_vec::<i16>()
+            .map_err(err)?
+            .into_iter()
+            .map(|x| x as i64 as u64)
+            .collect(),
+        (TypeChar::Int, 4) => npy
+            .into_vec::<i32>()
+            .map_err(err)?
+            .into_iter()
+            .map(|x| x as i64 as u64)
+            .collect(),
+        (TypeChar::Int, 8) => npy
+            .into_vec::<i64>()
+            .map_err(err)?
+            .into_iter()
+            .map(|x| x as u64)
+            .collect(),
         _ => {
             return Err(MaskError::corrupt(
                 path,
@@ -735,10 +768,37 @@ fn npy_values(path: &Path, npy: npyz::NpyFile<&[u8]>) -> Result<Vec<u64>, MaskEr
     Ok(v)
 }
 
+/// Whether the header text declares an object dtype (`'descr': '|O'`), for headers npyz cannot
+/// parse.
+fn npy_header_is_pickle(bytes: &[u8]) -> bool {
+    let header = npy_header(bytes).unwrap_or(&bytes[..bytes.len().min(4096)]);
+    let text = String::from_utf8_lossy(header);
+    ["'|O", "\"|O"].iter().any(|p| text.contains(p))
+}
+
+fn pickled(path: &Path, descr: String) -> MaskError {
+    MaskError::PickledNpy {
+        path: path.to_path_buf(),
+        descr,
+    }
+}
+
 fn read_npy(path: &Path, bytes: &[u8], ignore: u32) -> Result<Raw, MaskError> {
     precheck_npy_shape(path, bytes)?;
-    let npy = npyz::NpyFile::new(bytes)
-        .map_err(|e| MaskError::corrupt(path, NPY, format!("bad header: {e}")))?;
+    let npy = npyz::NpyFile::new(bytes).map_err(|e| {
+        if npy_header_is_pickle(bytes) {
+            pickled(path, "|O".into())
+        } else {
+            MaskError::corrupt(path, NPY, format!("bad header: {e}"))
+        }
+    })?;
+    // Before the shape is looked at: SAM's pickled output is 1-D (a list of dicts), so a check
+    // after the shape dispatch (as `npy_values` had) never ran.
+    if let npyz::DType::Plain(t) = npy.dtype() {
+        if t.type_char() == npyz::TypeChar::Object {
+            return Err(pickled(path, t.to_string()));
+        }
+    }
     let shape = npy.shape().to_vec();
     let fortran = npy.order() == npyz::Order::Fortran;
     let is_bool =

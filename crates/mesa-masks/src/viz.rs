@@ -115,20 +115,12 @@ pub fn save_png(path: &std::path::Path, image: &RgbImage) -> Result<(), crate::M
         })
 }
 
-/// Reads an image file (PNG or JPEG) as RGB8; errors name the file.
+/// Reads an image file (PNG or JPEG) as RGB8; errors name the file. Strict: a truncated file,
+/// a header size above [`crate::image_file::MAX_IMAGE_SIDE`] /
+/// [`crate::image_file::MAX_IMAGE_PIXELS`] or another format is refused (see
+/// [`crate::image_file`]).
 pub fn load_rgb(path: &std::path::Path) -> Result<RgbImage, crate::MaskError> {
-    let bytes = std::fs::read(path).map_err(|e| crate::MaskError::io(path, e))?;
-    if bytes.is_empty() {
-        return Err(crate::MaskError::EmptyFile {
-            path: path.to_path_buf(),
-        });
-    }
-    let img = image::load_from_memory(&bytes)
-        .map_err(|e| crate::MaskError::corrupt(path, "image", format!("cannot decode: {e}")))?
-        .into_rgb8();
-    let (w, h) = img.dimensions();
-    RgbImage::from_raw(w, h, img.into_raw())
-        .map_err(|e| crate::MaskError::corrupt(path, "image", e.to_string()))
+    crate::image_file::load_rgb(path)
 }
 
 #[cfg(test)]

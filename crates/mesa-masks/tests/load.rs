@@ -460,8 +460,6 @@ fn bad_npy_files_are_errors() {
         npy_bytes("|u1", false, &[1 << 40, 1 << 40, 5], &[1; 10]),
         // Float dtype.
         npy_bytes("<f4", false, &[1, 1], &[0; 4]),
-        // Pickled objects.
-        npy_bytes("|O", false, &[2], &[0; 16]),
         // 1-D.
         npy_bytes("|u1", false, &[4], &[1; 4]),
         // Garbled header.
@@ -540,4 +538,44 @@ fn npy_header_with_deeply_nested_brackets_is_refused_quickly() {
     let e = load(&path, &LoadOptions::default()).unwrap_err();
     assert_names(&e, &path);
     assert!(e.to_string().contains("nests brackets"), "{e}");
+}
+
+/// SAM's automatic-mask output saved with `np.save` is a 1-D pickled object array: the hint to
+/// convert it was only in the dtype check that runs after the shape check, which refuses 1-D
+/// first, so the user saw "shape [N] has 1 dimensions" instead.
+#[test]
+fn pickled_sam_npy_gets_the_conversion_hint() {
+    let d = temp_dir("pickled_npy");
+    // A pickle (protocol 2) stream's first bytes stand in for the data: only the header is read.
+    let pickle = b"\x80\x02cnumpy.core.multiarray\n_reconstruct\nq\x00cnumpy\nndarray\nq\x01K\x00.";
+    for (name, shape) in [
+        ("sam.npy", vec![3usize]),
+        ("one.npy", vec![]),
+        ("grid.npy", vec![2, 2]),
+    ] {
+        let p = d.join(name);
+        std::fs::write(&p, npy_bytes("|O", false, &shape, pickle)).unwrap();
+        let e = load(&p, &LoadOptions::default()).unwrap_err();
+        assert!(matches!(e, MaskError::PickledNpy { .. }), "{name}: {e}");
+        let msg = e.to_string();
+        assert!(msg.contains("tools/sam_npy_to_rle.py"), "{name}: {msg}");
+        assert!(msg.contains("pickled object array"), "{name}: {msg}");
+        assert_names(&e, &p);
+    }
+    // A header npyz refuses (no `fortran_order`) that still declares `|O`: the hint, not "bad
+    // header".
+    let mut header = String::from("{'descr': '|O', 'shape': (3,), }");
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    bytes.extend_from_slice(pickle);
+    let p = d.join("odd-header.npy");
+    std::fs::write(&p, bytes).unwrap();
+    let e = load(&p, &LoadOptions::default()).unwrap_err();
+    assert!(matches!(e, MaskError::PickledNpy { .. }), "{e}");
+    assert_names(&e, &p);
 }
