@@ -1,7 +1,12 @@
 //! `cargo xtask eval <set>`: area-matching evaluation (design §10) of `mesa batch` on sets with
-//! ground truth: `oxford-boat`, `oxford-graf`, `rgbd-kinect` (under `--root`, default
-//! `$MESA_DATA_DIR`), `synthetic` (rendered here with instance masks and exact depth + pose),
-//! or `all`.
+//! ground truth: `oxford-boat`, `oxford-graf`, `rgbd-kinect`, `scannet-scene0002`,
+//! `scannet-wide` (under `--root`, default `$MESA_DATA_DIR`), `synthetic` and `synthetic-wide`
+//! (rendered here with instance masks and exact depth + pose), or `all`.
+//!
+//! `--ignore-set-masks` drops the masks a set brings (synthetic instance masks, ScanNet label
+//! maps), so `mesa batch` segments those images with `--segmenter`. `--image-size WxH` evaluates
+//! pose-only sets on resized copies of their images (intrinsics scaled to match, see
+//! [`scale_intrinsics`]).
 //!
 //! For every similarity backend asked for, it runs `mesa batch` once over the set (one process,
 //! the model loaded once), reads each pair's JSON and scores the matches against the GT: AOR per
@@ -10,8 +15,9 @@
 //! pair `pairs.csv` under `--out`. xtask never links libtorch: the matching runs in the `mesa`
 //! binary.
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::{Component, Path, PathBuf};
 use std::process::Command;
 
 use anyhow::{bail, Context, Result};
@@ -29,13 +35,13 @@ use crate::{paths, setup};
 #[derive(clap::Args, Debug)]
 pub struct Args {
     /// Set: oxford-boat, oxford-graf, rgbd-kinect, scannet-scene0002, scannet-wide, synthetic,
-    /// all (every one of them), scannet / homography / pairs (user sets under --root), or
-    /// similarity (similarity-only evaluation of the shipped model).
+    /// synthetic-wide, all (every one of them), scannet / homography / pairs (user sets under
+    /// --root), or similarity (similarity-only evaluation of the shipped model).
     pub set: String,
     /// Folder holding the real sets (default: $MESA_DATA_DIR).
     #[arg(long)]
     pub root: Option<PathBuf>,
-    /// Synthetic pairs to render.
+    /// Synthetic pairs to render (per synthetic set: `synthetic`, `synthetic-wide`).
     #[arg(long, default_value_t = 50)]
     pub synthetic_pairs: usize,
     /// Seed of the first synthetic pair.
@@ -73,6 +79,16 @@ pub struct Args {
     /// Point matcher of MESA's A2PM (`mesa batch --matcher`: xfeat-lighterglue, xfeat).
     #[arg(long, default_value = "xfeat-lighterglue")]
     pub point_matcher: String,
+    /// Drop the masks a set brings (synthetic instance masks, scannet-scene0002's label maps):
+    /// `mesa batch` segments those images with `--segmenter` instead (cached under
+    /// `<out>/<set>/masks`). `--masks DIR` files are still used.
+    #[arg(long)]
+    pub ignore_set_masks: bool,
+    /// Evaluate on images resized to WxH (e.g. 640x480, the ScanNet-1500 protocol): pose-only
+    /// sets get resized copies under `<out>/<set>/resized/` and scaled intrinsics; sets with
+    /// dense GT (homography, depth, synthetic) are refused unless already that size.
+    #[arg(long, value_parser = parse_image_size)]
+    pub image_size: Option<Size>,
     /// Extra arguments for `mesa batch` (after `--`).
     #[arg(last = true)]
     pub mesa_args: Vec<String>,
@@ -148,10 +164,10 @@ fn real_items(set: &str, root: &Path, args: &Args) -> Result<Vec<EvalItem>> {
     let pairs = match set {
         // User sets: --root is the set itself.
         "homography" => mesa_eval::datasets::load_homography_set(root)?,
-        "scannet" => {
-            let list = args.pairs.clone().context(
-                "`scannet` needs --pairs FILE (SuperGlue pairs-with-gt or scene id0 id1)",
-            )?;
+        "scannet" | "pairs" => {
+            let list = args.pairs.clone().with_context(|| {
+                format!("`{set}` needs --pairs FILE (SuperGlue pairs-with-gt or scene id0 id1)")
+            })?;
             match mesa_eval::datasets::load_superglue_pairs(&list, root) {
                 Ok(p) => p,
                 Err(first) => mesa_eval::datasets::load_scannet_pair_list(root, &list)
@@ -272,25 +288,122 @@ fn scannet_items(dir: &Path) -> Result<Vec<EvalItem>> {
     Ok(items)
 }
 
-fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
-    let photos = mesa_synth::PhotoSet::default();
-    let levels = [
-        mesa_synth::Viewpoint::Small,
-        mesa_synth::Viewpoint::Medium,
-        mesa_synth::Viewpoint::Large,
-    ];
+/// How a synthetic set is rendered.
+struct SynthSpec {
+    /// Set name (prefix of the pair names).
+    name: &'static str,
+    /// Viewpoint level of pair `i`: `levels[i % levels.len()]`.
+    levels: &'static [mesa_synth::Viewpoint],
+    /// Whether view 1 gets a different light.
+    lighting_change: bool,
+    /// Blur sigma range of view 1, pixels (`(0, 0)`: none).
+    blur_sigma_px: (f64, f64),
+    /// Photos for photo textures (empty: procedural textures only).
+    photos: mesa_synth::PhotoSet,
+}
+
+/// Folders under the data root whose images may texture synthetic scenes: training-side sets
+/// only. The held-out evaluation sets ([`HELD_OUT_SETS`]) must never appear here.
+const TRAINING_PHOTO_FOLDERS: [&str; 2] = ["eth3d-pair", "scannet-scene0002/color"];
+
+/// Name prefixes of the held-out sets (never used as textures).
+const HELD_OUT_SETS: [&str; 3] = ["scannet-wide", "rgbd-kinect", "oxford-"];
+
+impl SynthSpec {
+    /// `synthetic`: small/medium/large in turn, same light, no blur, procedural textures.
+    fn synthetic() -> SynthSpec {
+        SynthSpec {
+            name: "synthetic",
+            levels: &[
+                mesa_synth::Viewpoint::Small,
+                mesa_synth::Viewpoint::Medium,
+                mesa_synth::Viewpoint::Large,
+            ],
+            lighting_change: false,
+            blur_sigma_px: (0.0, 0.0),
+            photos: mesa_synth::PhotoSet::default(),
+        }
+    }
+
+    /// `synthetic-wide`: wide viewpoint changes, a different light and a 0–1.5 px blur in view
+    /// 1, photo textures from [`TRAINING_PHOTO_FOLDERS`] under the data root when present.
+    fn wide(args: &Args) -> Result<SynthSpec> {
+        Ok(SynthSpec {
+            name: "synthetic-wide",
+            levels: &[mesa_synth::Viewpoint::Wide],
+            lighting_change: true,
+            blur_sigma_px: (0.0, 1.5),
+            photos: training_photos(data_root(args).ok().as_deref())?,
+        })
+    }
+
+    fn params(&self, i: usize) -> mesa_synth::PairParams {
+        let mut p = mesa_synth::PairParams::new(self.levels[i % self.levels.len()]);
+        p.lighting_change = self.lighting_change;
+        p.blur_sigma_px = self.blur_sigma_px;
+        p.photo_count = self.photos.photos.len();
+        p
+    }
+}
+
+/// The photos of every [`TRAINING_PHOTO_FOLDERS`] entry present under `root`, in that order
+/// (each folder sorted by name); says which folders were used, and loudly when none was.
+fn training_photos(root: Option<&Path>) -> Result<mesa_synth::PhotoSet> {
+    let mut set = mesa_synth::PhotoSet::default();
+    let mut used = Vec::new();
+    if let Some(root) = root {
+        for folder in TRAINING_PHOTO_FOLDERS {
+            if HELD_OUT_SETS.iter().any(|h| folder.starts_with(h)) {
+                bail!("{folder} is a held-out evaluation set: never a texture source");
+            }
+            let dir = root.join(folder);
+            if !dir.is_dir() {
+                continue;
+            }
+            let photos = mesa_synth::photos::load_photo_folder(&dir)
+                .with_context(|| format!("loading photo textures from {}", dir.display()))?;
+            used.push(format!(
+                "{} ({} photos)",
+                dir.display(),
+                photos.photos.len()
+            ));
+            set.photos.extend(photos.photos);
+        }
+    }
+    if used.is_empty() {
+        eprintln!(
+            "synthetic-wide: NO PHOTO TEXTURES: none of {} found under {} — procedural textures only",
+            TRAINING_PHOTO_FOLDERS.join(", "),
+            root.map_or_else(
+                || "the data root (no --root, MESA_DATA_DIR unset)".to_string(),
+                |r| r.display().to_string()
+            )
+        );
+    } else {
+        println!("synthetic-wide: photo textures from {}", used.join(", "));
+    }
+    Ok(set)
+}
+
+fn synthetic_items(args: &Args, spec: &SynthSpec, dir: &Path) -> Result<Vec<EvalItem>> {
     let mut items = Vec::new();
+    let mut skipped = Vec::new();
+    let mut rotations = Vec::new();
+    let mut covisibility = Vec::new();
     for i in 0..args.synthetic_pairs {
         let seed = args.seed + i as u64;
-        let params = mesa_synth::PairParams::new(levels[i % 3]);
+        let params = spec.params(i);
         let pair = match mesa_synth::generate_pair(seed, &params) {
             Ok(p) => p,
             Err(e) => {
-                eprintln!("synthetic seed {seed} skipped: {e}");
+                eprintln!("{} seed {seed} skipped: {e}", spec.name);
+                skipped.push(seed);
                 continue;
             }
         };
-        let views = pair.render(&photos);
+        rotations.push(pair.rotation_deg());
+        covisibility.push(pair.covisibility);
+        let views = pair.render(&spec.photos);
         let pdir = dir.join(format!("pair_{seed:04}"));
         std::fs::create_dir_all(&pdir)?;
         let mut imgs = Vec::new();
@@ -330,7 +443,7 @@ fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
             size: Size::new(views[0].depth.size().width, views[0].depth.size().height),
         };
         items.push(EvalItem {
-            name: format!("synthetic_{seed:04}"),
+            name: format!("{}_{seed:04}", spec.name),
             image0: imgs[0].clone(),
             image1: imgs[1].clone(),
             masks: Some((masks[0].clone(), masks[1].clone())),
@@ -338,7 +451,132 @@ fn synthetic_items(args: &Args, dir: &Path) -> Result<Vec<EvalItem>> {
             pose: Some(pose),
         });
     }
+    let range = |v: &[f64]| {
+        let lo = v.iter().copied().fold(f64::INFINITY, f64::min);
+        let hi = v.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+        (lo, median(v.to_vec()), hi)
+    };
+    if items.is_empty() {
+        eprintln!(
+            "{}: none of the {} seeds generated",
+            spec.name, args.synthetic_pairs
+        );
+        return Ok(items);
+    }
+    let (r0, rm, r1) = range(&rotations);
+    let (c0, cm, c1) = range(&covisibility);
+    println!(
+        "{}: {} of {} seeds generated{}; relative rotation {r0:.0}–{r1:.0}° (median {rm:.0}°), \
+         co-visibility {c0:.2}–{c1:.2} (median {cm:.2})",
+        spec.name,
+        items.len(),
+        args.synthetic_pairs,
+        if skipped.is_empty() {
+            String::new()
+        } else {
+            format!(" (skipped seeds: {skipped:?})")
+        },
+    );
     Ok(items)
+}
+
+/// Parses `WxH` (e.g. `640x480`).
+fn parse_image_size(s: &str) -> std::result::Result<Size, String> {
+    let bad = || format!("expected WxH such as 640x480, got {s:?}");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (
+        w.trim().parse().map_err(|_| bad())?,
+        h.trim().parse().map_err(|_| bad())?,
+    );
+    if !(16..=8192).contains(&w) || !(16..=8192).contains(&h) {
+        return Err(format!("{s}: each side must be within 16..=8192 pixels"));
+    }
+    Ok(Size::new(w, h))
+}
+
+/// Intrinsics of an image of size `from` resized to `to`. mesa-eval's [`Intrinsics`] hold
+/// `cx, cy` in OpenCV's convention (the centre of pixel (0, 0) at (0, 0)); a resize (the
+/// Triangle filter of `mesa_masks::viz::resize_rgb`, pixel centres aligned) maps the corner-
+/// origin image frame by `x' = sx·x`, `y' = sy·y` with `sx = W'/W`, `sy = H'/H`, so
+/// `fx' = sx·fx`, `cx' = sx·(cx + 0.5) − 0.5` (and the same for y): [`Intrinsics::scaled`].
+/// (SuperGlue's naive `cx' = sx·cx` is off by `(1 − sx)/2` px, 0.25 px for 1296 → 640.)
+fn scale_intrinsics(k: &Intrinsics, from: Size, to: Size) -> Intrinsics {
+    k.scaled(
+        to.width as f64 / from.width as f64,
+        to.height as f64 / from.height as f64,
+    )
+}
+
+/// The path of `image` relative to `base` (else its path without the root), for mirroring it
+/// under another folder.
+fn relative_name(image: &Path, base: &Path) -> PathBuf {
+    match image.strip_prefix(base) {
+        Ok(rel) => rel.to_path_buf(),
+        Err(_) => image
+            .components()
+            .filter(|c| matches!(c, Component::Normal(_)))
+            .collect(),
+    }
+}
+
+/// `--image-size`: pairs with a pose but no dense GT get resized copies of their images
+/// (PNG, under `dir`, mirroring the paths relative to `base`; images already that size are
+/// kept) and intrinsics scaled by [`scale_intrinsics`]. Pairs with dense GT are refused unless
+/// both images already have that size (their GT is not resampled).
+fn resize_items(items: &mut [EvalItem], to: Size, dir: &Path, base: &Path) -> Result<usize> {
+    for it in items.iter() {
+        if let Some(gt) = &it.gt {
+            let (s0, s1) = (gt.size0(), gt.size1());
+            if s0 != to || s1 != to {
+                bail!(
+                    "--image-size {}x{}: pair {} has dense GT (homography or depth) at {}x{} / \
+                     {}x{}, which is not resampled; run this set without --image-size",
+                    to.width,
+                    to.height,
+                    it.name,
+                    s0.width,
+                    s0.height,
+                    s1.width,
+                    s1.height
+                );
+            }
+        }
+    }
+    // Original path → (path to use, original size).
+    let mut done: HashMap<PathBuf, (PathBuf, Size)> = HashMap::new();
+    let mut resized = 0;
+    let mut resize = |image: &Path| -> Result<(PathBuf, Size)> {
+        if let Some(r) = done.get(image) {
+            return Ok(r.clone());
+        }
+        let img = mesa_masks::viz::load_rgb(image)?;
+        let from = img.size();
+        let path = if from == to {
+            image.to_path_buf()
+        } else {
+            let path = dir.join(relative_name(image, base)).with_extension("png");
+            if let Some(parent) = path.parent() {
+                std::fs::create_dir_all(parent)
+                    .with_context(|| format!("creating {}", parent.display()))?;
+            }
+            mesa_masks::viz::save_png(&path, &mesa_masks::viz::resize_rgb(&img, to))?;
+            resized += 1;
+            path
+        };
+        done.insert(image.to_path_buf(), (path.clone(), from));
+        Ok((path, from))
+    };
+    for it in items.iter_mut().filter(|it| it.gt.is_none()) {
+        let (p0, s0) = resize(&it.image0)?;
+        let (p1, s1) = resize(&it.image1)?;
+        it.image0 = p0;
+        it.image1 = p1;
+        if let Some(pose) = &mut it.pose {
+            pose.k0 = scale_intrinsics(&pose.k0, s0, to);
+            pose.k1 = scale_intrinsics(&pose.k1, s1, to);
+        }
+    }
+    Ok(resized)
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -574,7 +812,7 @@ fn eval_similarity(args: &Args, cargo: &str) -> Result<u8> {
         "run",
         "--release",
         "-p",
-        "mesa-similarity",
+        "mesa-similarity-train",
         "--bin",
         "train_similarity",
         "--",
@@ -614,6 +852,7 @@ pub fn run(args: Args) -> Result<u8> {
             "scannet-scene0002",
             "scannet-wide",
             "synthetic",
+            "synthetic-wide",
         ],
         s => vec![s],
     };
@@ -625,28 +864,55 @@ pub fn run(args: Args) -> Result<u8> {
         // Absolute: `mesa batch` resolves relative paths against the pairs file's folder.
         let out =
             std::fs::canonicalize(&out).with_context(|| format!("resolving {}", out.display()))?;
-        let items = if set == "synthetic" {
-            synthetic_items(&args, &out.join("scenes"))?
-        } else {
-            match data_root(&args).and_then(|root| {
-                let mut items = real_items(set, &root, &args)?;
-                if let Some(dir) = &args.masks {
-                    let base = if matches!(set, "scannet" | "pairs" | "homography") {
-                        root.clone()
-                    } else {
-                        root.join(set)
-                    };
-                    attach_masks(&mut items, dir, &base);
-                }
-                Ok(items)
-            }) {
-                Ok(v) => v,
-                Err(e) => {
+        let synthetic = set.starts_with("synthetic");
+        let built = match set {
+            "synthetic" => synthetic_items(&args, &SynthSpec::synthetic(), &out.join("scenes")),
+            "synthetic-wide" => SynthSpec::wide(&args)
+                .and_then(|spec| synthetic_items(&args, &spec, &out.join("scenes"))),
+            _ => data_root(&args).and_then(|root| real_items(set, &root, &args)),
+        };
+        let mut items = match built {
+            Ok(items) => items,
+            Err(e) if !synthetic => {
+                eprintln!("SKIPPED {set}: {e:#}");
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
+        // Image paths of user sets are relative to --root, of the named sets to their folder.
+        let base = match data_root(&args) {
+            _ if synthetic => out.clone(),
+            Ok(root) if matches!(set, "scannet" | "pairs" | "homography") => root,
+            Ok(root) => root.join(set),
+            Err(_) => out.clone(),
+        };
+        if args.ignore_set_masks {
+            items.iter_mut().for_each(|it| it.masks = None);
+        }
+        if let (Some(dir), false) = (&args.masks, synthetic) {
+            attach_masks(&mut items, dir, &base);
+        }
+        if let Some(size) = args.image_size {
+            match resize_items(&mut items, size, &out.join("resized"), &base) {
+                Ok(n) => println!(
+                    "eval {set}: images at {}x{} ({n} resized copies under {})",
+                    size.width,
+                    size.height,
+                    out.join("resized").display()
+                ),
+                Err(e) if args.set == "all" => {
                     eprintln!("SKIPPED {set}: {e:#}");
                     continue;
                 }
+                Err(e) => return Err(e),
             }
-        };
+        }
+        if args.ignore_set_masks {
+            println!(
+                "eval {set}: set masks dropped; segmenter: {}",
+                args.segmenter.as_deref().unwrap_or("mesa's default")
+            );
+        }
         if items.is_empty() {
             eprintln!("SKIPPED {set}: no pairs");
             continue;
@@ -718,4 +984,200 @@ pub fn run(args: Args) -> Result<u8> {
         args.features
     );
     Ok(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("xtask-eval-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// A 3-D point lands, in the resized image, at the original pixel scaled by (W'/W, H'/H)
+    /// in the corner-origin image frame; the naive `cx' = sx·cx` misses it.
+    #[test]
+    fn scaled_intrinsics_project_to_the_scaled_pixel() {
+        let k = Intrinsics::new(1163.45, 1164.79, 653.626, 481.6);
+        let (from, to) = (Size::new(1296, 968), Size::new(640, 480));
+        let (sx, sy) = (640.0 / 1296.0, 480.0 / 968.0);
+        let k2 = scale_intrinsics(&k, from, to);
+        let naive = Intrinsics::new(k.fx * sx, k.fy * sy, k.cx * sx, k.cy * sy);
+        for p in [[0.3, -0.2, 2.0], [-1.1, 0.7, 3.5], [0.0, 0.0, 1.0]] {
+            let (u, v) = k.project(p).unwrap();
+            let (u2, v2) = k2.project(p).unwrap();
+            assert!((u2 - sx * u).abs() < 1e-9, "{u2} vs {}", sx * u);
+            assert!((v2 - sy * v).abs() < 1e-9, "{v2} vs {}", sy * v);
+            let (un, _) = naive.project(p).unwrap();
+            assert!((un - sx * u).abs() > 0.2, "the naive scaling should be off");
+        }
+        assert_eq!(scale_intrinsics(&k, from, from), k);
+    }
+
+    /// The resize the eval uses keeps that frame: a bright column at x = 10 (centre 10.5)
+    /// ends up with its intensity centroid at 10.5 · sx.
+    #[test]
+    fn the_resize_maps_the_corner_frame_by_the_scale() {
+        let (w, h) = (40u32, 20u32);
+        let mut raw = vec![0u8; (3 * w * h) as usize];
+        for y in 0..h {
+            let i = 3 * (y * w + 10) as usize;
+            raw[i..i + 3].copy_from_slice(&[200, 200, 200]);
+        }
+        let img = mesa_core::RgbImage::from_raw(w, h, raw).unwrap();
+        for (tw, th) in [(20u32, 10u32), (16, 8)] {
+            let r = mesa_masks::viz::resize_rgb(&img, Size::new(tw, th));
+            let row = th / 2;
+            let (mut m, mut mx) = (0.0, 0.0);
+            for x in 0..tw {
+                let v = r.as_raw()[3 * (row * tw + x) as usize] as f64;
+                m += v;
+                mx += v * (x as f64 + 0.5);
+            }
+            let want = 10.5 * tw as f64 / w as f64;
+            assert!((mx / m - want).abs() < 0.05, "{} vs {want}", mx / m);
+        }
+    }
+
+    #[test]
+    fn image_sizes_parse() {
+        assert_eq!(parse_image_size("640x480"), Ok(Size::new(640, 480)));
+        assert_eq!(parse_image_size("1296X968"), Ok(Size::new(1296, 968)));
+        for bad in [
+            "640",
+            "x480",
+            "640x",
+            "0x480",
+            "ax b",
+            "640x480x3",
+            "99999x10",
+        ] {
+            assert!(parse_image_size(bad).is_err(), "{bad}");
+        }
+    }
+
+    struct Dense(Size);
+    impl GtGeometry for Dense {
+        fn size0(&self) -> Size {
+            self.0
+        }
+        fn size1(&self) -> Size {
+            self.0
+        }
+        fn warp_0to1(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+            Some((x, y))
+        }
+        fn warp_1to0(&self, x: f64, y: f64) -> Option<(f64, f64)> {
+            Some((x, y))
+        }
+    }
+
+    fn item(name: &str, image0: PathBuf, image1: PathBuf, gt: Option<Size>) -> EvalItem {
+        EvalItem {
+            name: name.into(),
+            image0,
+            image1,
+            masks: None,
+            gt: gt.map(|s| Box::new(Dense(s)) as Box<dyn GtGeometry>),
+            pose: Some(PoseGt {
+                k0: Intrinsics::new(60.0, 60.0, 31.5, 23.5),
+                k1: Intrinsics::new(50.0, 50.0, 31.5, 23.5),
+                cam1_from_cam0: mesa_eval::geometry::RigidTransform::IDENTITY,
+            }),
+        }
+    }
+
+    #[test]
+    fn resize_items_scales_pose_only_pairs_and_refuses_dense_gt() {
+        let d = tmp_dir("resize");
+        let data = d.join("data");
+        std::fs::create_dir_all(data.join("scene")).unwrap();
+        let img = mesa_core::RgbImage::from_raw(64, 48, vec![90u8; 3 * 64 * 48]).unwrap();
+        let (a, b) = (data.join("scene/a.jpg"), data.join("scene/b.png"));
+        mesa_masks::viz::save_png(&a, &img).unwrap();
+        mesa_masks::viz::save_png(&b, &img).unwrap();
+        let to = Size::new(32, 24);
+        let out = d.join("resized");
+
+        let mut items = vec![item("p", a.clone(), b.clone(), None)];
+        let n = resize_items(&mut items, to, &out, &data).unwrap();
+        assert_eq!(n, 2);
+        assert_eq!(items[0].image0, out.join("scene/a.png"));
+        assert_eq!(items[0].image1, out.join("scene/b.png"));
+        let r = mesa_masks::viz::load_rgb(&items[0].image0).unwrap();
+        assert_eq!(r.size(), to);
+        let pose = items[0].pose.as_ref().unwrap();
+        assert_eq!(pose.k0, Intrinsics::new(30.0, 30.0, 15.5, 11.5));
+        assert_eq!(pose.k1.fx, 25.0);
+
+        // Already at the size: kept as they are.
+        let mut same = vec![item("s", a.clone(), b.clone(), None)];
+        assert_eq!(
+            resize_items(&mut same, Size::new(64, 48), &out, &data).unwrap(),
+            0
+        );
+        assert_eq!(same[0].image0, a);
+        assert_eq!(same[0].pose.as_ref().unwrap().k0.fx, 60.0);
+
+        // Dense GT: refused unless it already has the size.
+        let mut dense = vec![item("d", a.clone(), b.clone(), Some(Size::new(64, 48)))];
+        let e = resize_items(&mut dense, to, &out, &data)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("dense GT") && e.contains("d"), "{e}");
+        assert!(resize_items(&mut dense, Size::new(64, 48), &out, &data).is_ok());
+        assert_eq!(dense[0].image0, a);
+    }
+
+    #[test]
+    fn training_photo_folders_exclude_held_out_sets() {
+        for f in TRAINING_PHOTO_FOLDERS {
+            assert!(!HELD_OUT_SETS.iter().any(|h| f.starts_with(h)), "{f}");
+        }
+        // Without a data root: procedural textures only, no error.
+        assert!(training_photos(None).unwrap().photos.is_empty());
+        let d = tmp_dir("photos");
+        std::fs::create_dir_all(d.join("eth3d-pair")).unwrap();
+        std::fs::create_dir_all(d.join("scannet-wide")).unwrap();
+        let img = mesa_core::RgbImage::from_raw(8, 8, vec![10u8; 192]).unwrap();
+        mesa_masks::viz::save_png(&d.join("eth3d-pair/x.png"), &img).unwrap();
+        mesa_masks::viz::save_png(&d.join("scannet-wide/held_out.png"), &img).unwrap();
+        assert_eq!(training_photos(Some(&d)).unwrap().photos.len(), 1);
+    }
+
+    #[test]
+    fn synthetic_specs() {
+        let s = SynthSpec::synthetic();
+        for i in 0..3 {
+            let p = s.params(i);
+            assert_eq!(p, mesa_synth::PairParams::new(s.levels[i]));
+        }
+        let args = Args {
+            set: "synthetic-wide".into(),
+            root: Some(tmp_dir("no-photos")),
+            synthetic_pairs: 2,
+            seed: 0,
+            similarity: vec![],
+            features: "shared-map".into(),
+            jobs: 1,
+            out: PathBuf::from("unused"),
+            pairs: None,
+            masks: None,
+            no_points: true,
+            segmenter: None,
+            point_matcher: "xfeat".into(),
+            ignore_set_masks: false,
+            image_size: None,
+            mesa_args: vec![],
+        };
+        let w = SynthSpec::wide(&args).unwrap();
+        let p = w.params(5);
+        assert_eq!(p.viewpoint, mesa_synth::Viewpoint::Wide);
+        assert!(p.lighting_change);
+        assert_eq!(p.blur_sigma_px, (0.0, 1.5));
+        assert_eq!(p.photo_count, 0);
+    }
 }

@@ -42,7 +42,7 @@ enum Command {
     /// Pose AUC@5/10/20 (percent) from a file of `name R_err t_err` lines (degrees).
     Auc(auc::Args),
     /// Area-matching evaluation of `mesa batch` on sets with GT (oxford-boat, oxford-graf,
-    /// rgbd-kinect, synthetic, all).
+    /// rgbd-kinect, scannet-scene0002, scannet-wide, synthetic, synthetic-wide, all, …).
     Eval(eval::Args),
     /// Train the learned area-similarity head (arguments go to the trainer).
     TrainSimilarity(train::Args),

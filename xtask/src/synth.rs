@@ -18,7 +18,7 @@ pub struct Args {
     /// Number of pairs.
     #[arg(long, default_value_t = 1)]
     pub count: usize,
-    /// Viewpoint change between the two views: small, medium or large.
+    /// Viewpoint change between the two views: small, medium, large or wide.
     #[arg(long, default_value = "medium")]
     pub viewpoint: Viewpoint,
     /// Image width.

@@ -1,7 +1,7 @@
 //! `cargo xtask train-similarity …`: trains the learned area similarity head.
 //!
 //! The trainer links libtorch, which xtask must not (it builds before setup), so this runs
-//! setup when needed and then `cargo run --release -p mesa-similarity --bin train_similarity`
+//! setup when needed and then `cargo run --release -p mesa-similarity-train --bin train_similarity`
 //! with the given arguments (see `docs/similarity.md` for them, e.g.
 //! `--steps 300 --device cpu --out models/similarity-v2`).
 
@@ -31,7 +31,7 @@ pub fn run(args: Args) -> Result<u8> {
             "run",
             "--release",
             "-p",
-            "mesa-similarity",
+            "mesa-similarity-train",
             "--bin",
             "train_similarity",
             "--",

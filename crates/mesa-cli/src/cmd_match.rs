@@ -4,13 +4,17 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use anyhow::Context;
-use mesa::{A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, PairAreaMatches, SimilarityFactory};
+use mesa::{
+    A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, DirectionRule, PairAreaMatches,
+    SimilarityFactory,
+};
 use mesa_core::{AreaSimilarity, CoreError, Masks, PointMatcher, RgbImage, Segment, Size};
 use mesa_masks::{viz, LoadOptions};
 use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
     CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedModel,
-    LearnedSimilarity, MatchShareConfig, MatchShareSimilarity, ModelCard, PointMatchEvidence,
+    LearnedSimilarity, MatchShareConfig, MatchShareSimilarity, MaxSimilarity, ModelCard,
+    PointMatchEvidence,
 };
 use serde::Serialize;
 use tch::Device;
@@ -30,6 +34,30 @@ pub enum SimilarityKind {
     /// Training-free share of whole-image XFeat + LighterGlue matches that link the two areas
     /// (holds on wide baselines, where patch matches vanish).
     Lighterglue,
+    /// `learned` and `lighterglue` together: the larger calibrated score of the two (precise
+    /// patch evidence on small viewpoint changes, LighterGlue evidence on wide ones).
+    Combined,
+}
+
+/// `--directions` values.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DirectionsArg {
+    /// Only matches found in both directions (the paper's rule).
+    Both,
+    /// Matches found in either direction (the reference code's behaviour).
+    Union,
+    /// Both, then one-direction matches that neither repeat nor contradict a kept match.
+    Consistent,
+}
+
+impl From<DirectionsArg> for DirectionRule {
+    fn from(d: DirectionsArg) -> Self {
+        match d {
+            DirectionsArg::Both => DirectionRule::Both,
+            DirectionsArg::Union => DirectionRule::Union,
+            DirectionsArg::Consistent => DirectionRule::Consistent,
+        }
+    }
 }
 
 /// Feature modes of the similarity backends.
@@ -86,8 +114,14 @@ pub struct MatchOptions {
     /// No graph: best-similarity match among all proper-size areas (ablation).
     #[arg(long)]
     pub dense_csd: bool,
-    /// Keep matches found in either direction (the reference's behaviour) instead of both.
-    #[arg(long)]
+    /// How the two directions' matches are combined: `both` (found in both directions, the
+    /// paper's rule), `union` (either direction, the reference code's behaviour) or `consistent`
+    /// (both, then one-direction matches that neither repeat nor contradict a kept one).
+    /// Default: the preset's (or `--config`'s) rule.
+    #[arg(long, value_enum)]
+    pub directions: Option<DirectionsArg>,
+    /// Same as `--directions union`.
+    #[arg(long, conflicts_with = "directions")]
     pub union: bool,
     /// Where area descriptors come from: `shared-map` (one backbone pass per image, matches
     /// between the whole maps; fast) or `per-area` (one pass per area image, the paper's way).
@@ -221,6 +255,7 @@ fn default_similarity(card: &ModelCard) -> SimilarityKind {
         "learned" => SimilarityKind::Learned,
         "descriptor" => SimilarityKind::Descriptor,
         "lighterglue" => SimilarityKind::Lighterglue,
+        "combined" => SimilarityKind::Combined,
         _ => SimilarityKind::Coverage,
     }
 }
@@ -316,6 +351,22 @@ pub fn similarity_factory(
     };
     Ok(match kind {
         SimilarityKind::Lighterglue => lighterglue_factory(card, dev, graph_frame, options)?,
+        SimilarityKind::Combined => {
+            let learned = similarity_factory(
+                SimilarityKind::Learned,
+                model_dir,
+                card,
+                dev,
+                mode,
+                graph_frame,
+                options,
+            )?;
+            let lighterglue = lighterglue_factory(card, dev, graph_frame, options)?;
+            Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+                let parts = vec![learned(i0, i1)?, lighterglue(i0, i1)?];
+                Ok(Box::new(MaxSimilarity::new(parts, "combined")?) as Box<dyn AreaSimilarity>)
+            })
+        }
         SimilarityKind::Learned => {
             let backbone = load_backbone()?;
             let model = Arc::new(LearnedModel::load(model_dir, dev).with_context(|| {
@@ -423,7 +474,12 @@ fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
     m.refine_self |= args.refine == Refine::SelfOnly;
     m.no_abn |= args.no_abn;
     m.dense_csd |= args.dense_csd;
-    m.union |= args.union;
+    if args.union {
+        m.directions = DirectionRule::Union;
+    }
+    if let Some(d) = args.directions {
+        m.directions = d.into();
+    }
     Ok(config)
 }
 
@@ -601,6 +657,7 @@ impl Pipeline {
             SimilarityKind::Coverage => "coverage",
             SimilarityKind::Descriptor => "descriptor",
             SimilarityKind::Lighterglue => "lighterglue",
+            SimilarityKind::Combined => "combined",
         }
     }
 

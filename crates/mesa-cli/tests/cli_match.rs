@@ -293,9 +293,51 @@ fn ablation_switches_change_behaviour_in_the_expected_direction() {
         n(&union),
         n(&paper)
     );
+    // The consistent rule keeps the pairs of both directions and at most the union's matches.
+    let consistent = with("consistent", &["--directions", "consistent"]);
+    assert!(
+        n(&consistent) >= n(&paper) && n(&consistent) <= n(&union),
+        "both {} <= consistent {} <= union {} does not hold",
+        n(&paper),
+        n(&consistent),
+        n(&union)
+    );
     // E_self alone and the graph-free dense CSD still run and produce matches.
     assert!(n(&with("self", &["--refine", "self"])) > 0);
     assert!(n(&with("csd", &["--dense-csd"])) > 0);
+}
+
+/// The training-free LighterGlue share and the combined backend (max of learned and
+/// LighterGlue) both find areas on the synthetic pair, name themselves in the output and score
+/// every match in [0, 1].
+#[test]
+fn lighterglue_and_combined_similarities_find_areas() {
+    if !weights_present() {
+        return;
+    }
+    let lg = mesa_lightglue::resolve_weights_path(None);
+    if !lg.exists() {
+        eprintln!("SKIPPED: LighterGlue weights {} missing", lg.display());
+        return;
+    }
+    let d = dir("lighterglue");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    for (name, rule) in [("lighterglue", "both"), ("combined", "consistent")] {
+        let v = match_json(
+            &d,
+            name,
+            (&v0, &v1),
+            (&m0, &m1),
+            &["--similarity", name, "--directions", rule],
+        );
+        assert_eq!(v["similarity"], name);
+        let matches = v["matches"].as_array().unwrap();
+        assert!(!matches.is_empty(), "{name}: no match");
+        for m in matches {
+            let s = m["similarity"].as_f64().unwrap();
+            assert!((0.0..=1.0).contains(&s), "{name}: similarity {s}");
+        }
+    }
 }
 
 /// `--points --matcher torchscript:PATH` runs a TorchScript module inside every area crop (here

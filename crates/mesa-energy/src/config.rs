@@ -45,6 +45,36 @@ pub enum AbnRule {
     AnyParent,
 }
 
+/// How the matches of the two directions (G⁰→G¹ and G¹→G⁰) are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DirectionRule {
+    /// Only matches found in both directions (box IoU ≥ `mutual_iou` on both sides; the paper's
+    /// rule, default).
+    #[default]
+    Both,
+    /// The matches of either direction (the reference code's behaviour).
+    Union,
+    /// The matches found in both directions, then the one-direction matches, best energy first,
+    /// that neither repeat nor contradict a match already kept (see
+    /// [`crate::combine_directions`]).
+    Consistent,
+}
+
+impl std::str::FromStr for DirectionRule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "both" => Ok(DirectionRule::Both),
+            "union" => Ok(DirectionRule::Union),
+            "consistent" => Ok(DirectionRule::Consistent),
+            _ => Err(format!(
+                "unknown direction rule '{s}' (both|union|consistent)"
+            )),
+        }
+    }
+}
+
 /// Which entries of the similarity matrix are filled.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -86,9 +116,8 @@ pub struct MatcherConfig {
     /// Ablation `--dense-csd`: no graph; each source takes the best-similarity area among all
     /// non-root areas of the other image (no cut, no context energy, no pruning).
     pub dense_csd: bool,
-    /// `--union`: keep the matches of either direction (the reference's behaviour) instead of
-    /// only those found in both.
-    pub union: bool,
+    /// How the two directions' matches are combined (`--directions`; `--union` = `union`).
+    pub directions: DirectionRule,
     /// Which similarity entries are filled.
     pub fill: SimilarityFill,
     /// Whether the root (whole image) counts as a parent in `E_parent`. Off by default: the two
@@ -117,7 +146,7 @@ impl MatcherConfig {
             refine_self: false,
             no_abn: false,
             dense_csd: false,
-            union: false,
+            directions: DirectionRule::Both,
             fill: SimilarityFill::Lazy,
             root_in_energy: false,
         }
@@ -279,9 +308,9 @@ mod tests {
         let text = serde_json::to_string(&c).unwrap();
         assert_eq!(MatcherConfig::from_json_str(&text).unwrap(), c);
         let partial =
-            MatcherConfig::from_json_str(r#"{"max_energy": 0.2, "union": true}"#).unwrap();
+            MatcherConfig::from_json_str(r#"{"max_energy": 0.2, "directions": "union"}"#).unwrap();
         assert_eq!(partial.max_energy, 0.2);
-        assert!(partial.union);
+        assert_eq!(partial.directions, DirectionRule::Union);
         assert_eq!(partial.lambda, 0.1);
     }
 

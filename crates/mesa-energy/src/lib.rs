@@ -28,7 +28,7 @@ pub mod output;
 pub mod similarity;
 pub mod view;
 
-pub use config::{AbnRule, EnergyWeights, MatcherConfig, SimilarityFill};
+pub use config::{AbnRule, DirectionRule, EnergyWeights, MatcherConfig, SimilarityFill};
 pub use directions::combine_directions;
 pub use energy::{fuse_boxes, refine, Candidate, EnergyTerms, Refined};
 pub use error::EnergyError;

@@ -234,7 +234,7 @@ impl GraphMatcher {
             &forward_matches,
             &backward_matches,
             cfg.mutual_iou,
-            cfg.union,
+            cfg.directions,
         );
         timings.refinement += ms(start);
 
@@ -300,6 +300,18 @@ fn amrf_candidates(
         [sim, 1.0 - sim]
     }));
     solver.solve_potts(unary, pairs, labels)?;
+    if tracing::enabled!(tracing::Level::DEBUG) {
+        let best = (0..unary.len())
+            .max_by(|&a, &b| unary[a][0].total_cmp(&unary[b][0]))
+            .map(|h| (dir.dst.ids[h], unary[h][0]));
+        tracing::debug!(
+            forward = dir.forward,
+            source = dir.src.ids[s as usize],
+            best = ?best,
+            cut = labels.iter().filter(|&&x| x).count(),
+            "amrf cut"
+        );
+    }
     Ok(labels
         .iter()
         .enumerate()
@@ -400,13 +412,25 @@ fn refine_direction(
                 } else {
                     let term =
                         |k: usize| context_term(dir, &best[k], h, rels[k], cfg.root_in_energy);
-                    EnergyTerms {
+                    let terms = EnergyTerms {
                         self_term: 1.0 - sim,
                         parent: term(0),
                         children: term(1),
                         neighbour: term(2),
-                    }
-                    .global(&cfg.weights)
+                    };
+                    let energy = terms.global(&cfg.weights);
+                    tracing::debug!(
+                        forward = dir.forward,
+                        source = dir.src.ids[s as usize],
+                        candidate = dir.dst.ids[h as usize],
+                        sim,
+                        parent = ?terms.parent,
+                        children = ?terms.children,
+                        neighbour = ?terms.neighbour,
+                        energy,
+                        "candidate"
+                    );
+                    energy
                 };
                 (
                     Candidate {

@@ -206,7 +206,7 @@ fn union_keeps_one_direction_matches() {
         .unwrap();
     let mut sim = BoxOverlapSimilarity::new(|b| b);
     let uni = matcher(MatcherConfig {
-        union: true,
+        directions: mesa_energy::DirectionRule::Union,
         ..MatcherConfig::indoor()
     })
     .match_graphs(&g0, &g1, &mut sim)

@@ -3,8 +3,6 @@
 
 use mesa_core::{BoxF, RgbImage, Size};
 
-use crate::geometry::Homography;
-
 /// A grayscale raster with values in [0, 1] (row-major).
 #[derive(Debug, Clone, PartialEq)]
 pub struct GrayImage {
@@ -76,30 +74,6 @@ impl GrayImage {
             data,
         }
     }
-
-    /// The image warped by `image1_from_self` into a `size` raster (inverse mapping, bilinear);
-    /// pixels with no source get `fill`.
-    pub fn warped(
-        &self,
-        image1_from_self: &Homography,
-        size: Size,
-        fill: f32,
-    ) -> Option<GrayImage> {
-        let inv = image1_from_self.inverse()?;
-        let (w, h) = (self.size.width as f64, self.size.height as f64);
-        let mut data = Vec::with_capacity(size.area());
-        for y in 0..size.height {
-            for x in 0..size.width {
-                data.push(match inv.apply(x as f64 + 0.5, y as f64 + 0.5) {
-                    Some((u, v)) if u >= 0.0 && v >= 0.0 && u < w && v < h => {
-                        self.sample(u as f32, v as f32)
-                    }
-                    _ => fill,
-                });
-            }
-        }
-        Some(GrayImage { size, data })
-    }
 }
 
 /// How an area's box becomes the crop of its area image.
@@ -161,18 +135,5 @@ mod tests {
                 c.data[u]
             );
         }
-    }
-
-    #[test]
-    fn warp_by_shift_moves_pixels() {
-        let size = Size::new(10, 4);
-        let data = (0..4).flat_map(|_| (0..10).map(|x| x as f32)).collect();
-        let g = GrayImage { size, data };
-        let w = g
-            .warped(&Homography::scale_offset(1.0, 1.0, 2.0, 0.0), size, -1.0)
-            .unwrap();
-        assert_eq!(w.data[0], -1.0);
-        assert_eq!(w.data[1], -1.0);
-        assert!((w.data[5] - 3.0).abs() < 1e-5);
     }
 }

@@ -11,8 +11,9 @@
 //!   that link the two areas.
 //!
 //! Every backend maps its raw score through a [`Calibration`] (default: the logistic map stored
-//! in the model card). [`data`] and [`geometry`] make training/evaluation pairs; the binary
-//! `train_similarity` trains and evaluates the head. See `docs/similarity.md`.
+//! in the model card, [`ModelCard`]). This crate is inference only: training pairs, ranking
+//! metrics and the `train_similarity` binary that trains, calibrates and evaluates the head live
+//! in the crate `mesa-similarity-train`. See `docs/similarity.md`.
 #![warn(missing_docs)]
 // `!(x > t)` is used on purpose so that NaN fails the test.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
@@ -21,18 +22,13 @@ pub mod area;
 pub mod backbone;
 pub mod backends;
 pub mod calibration;
-pub mod data;
+pub mod combined;
 pub mod error;
-pub mod eval;
 pub mod evidence;
-pub mod geometry;
 pub mod head;
-pub mod metrics;
 pub mod model;
 pub mod patch_matches;
 pub mod point_matches;
-#[cfg(feature = "synth")]
-pub mod synthetic;
 pub mod xfeat;
 
 pub use area::{AreaImageConfig, GrayImage};
@@ -42,6 +38,7 @@ pub use backends::{
     LearnedSimilarity,
 };
 pub use calibration::Calibration;
+pub use combined::MaxSimilarity;
 pub use error::SimilarityError;
 pub use head::{HeadConfig, SimilarityHead};
 pub use model::{LearnedModel, ModelCard};

@@ -1,19 +1,16 @@
-//! Backend behaviour with the training-free random-projection stand-in backbone (always runs)
-//! and with XFeat + the shipped head (runs when the weights exist, skipped loudly otherwise).
+//! Backend behaviour with the training-free random-projection stand-in backbone. The shipped
+//! head on XFeat is tested on a ground-truth homography pair in `mesa-similarity-train`
+//! (`tests/shipped_head.rs`), where the pair generation lives.
 
 // The backbone and model are shared within one thread only (tch tensors are not Sync).
 #![allow(clippy::arc_with_non_send_sync)]
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, ImageSide, RgbImage};
-use mesa_similarity::data::pair_from_homography;
-use mesa_similarity::geometry::Homography;
 use mesa_similarity::{
     AreaImageConfig, Calibration, CoverageConfig, CoverageSimilarity, DescriptorSimilarity,
-    FeatureMode, GrayImage, LearnedModel, LearnedSimilarity, RandomProjectionBackbone,
-    SimilarityError,
+    FeatureMode, LearnedModel, LearnedSimilarity, RandomProjectionBackbone, SimilarityError,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -357,91 +354,6 @@ fn save_load_round_trip_gives_identical_scores() {
         .unwrap();
     assert_eq!(a, b);
     std::fs::remove_dir_all(&dir).ok();
-}
-
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-/// The shipped head on XFeat scores a drawn homography pair's true counterpart above a
-/// non-overlapping area, with calibrated scores in [0, 1].
-#[test]
-fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
-    let model_dir = repo_root().join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
-    let weights = repo_root().join("weights/xfeat.safetensors");
-    if !weights.exists() || !model_dir.join("head.safetensors").exists() {
-        eprintln!(
-            "SKIPPED: {} or {} missing (run `cargo xtask setup`)",
-            weights.display(),
-            model_dir.display()
-        );
-        return;
-    }
-    let xfeat = mesa_similarity::xfeat::load(&weights, Device::Cpu).unwrap();
-    let model = Arc::new(LearnedModel::load(&model_dir, Device::Cpu).unwrap());
-    // A textured image and its warp by a known homography (rotation + perspective).
-    let img0 = texture(11, 640, 480);
-    let g0 = GrayImage::from_rgb(&img0);
-    let h = Homography::from_four_points(
-        [(0.0, 0.0), (640.0, 0.0), (640.0, 480.0), (0.0, 480.0)],
-        [(40.0, 20.0), (610.0, -10.0), (660.0, 470.0), (-20.0, 500.0)],
-    )
-    .unwrap();
-    let g1 = g0.warped(&h, g0.size, 0.0).unwrap();
-    let pair = mesa_similarity::eval::EvalPair::from_geometry(pair_from_homography(
-        "test".into(),
-        g0,
-        g1,
-        &h,
-    ));
-    let box0 = BoxF::new(100.0, 80.0, 300.0, 260.0);
-    let box1 = mesa_similarity::data::counterpart_box(&pair.geometry.field01, &box0, 0.5).unwrap();
-    let far = BoxF::new(420.0, 300.0, 620.0, 470.0);
-    let (_, _, ov) = mesa_similarity::data::label_box_pair(
-        &pair.geometry,
-        &box0,
-        &far,
-        &AreaImageConfig::default(),
-    );
-    assert!(ov < 0.01);
-    let refs = [pair_refs(box0, box1, 0), pair_refs(box0, far, 1)];
-    // The head in the feature mode it was trained for.
-    let mode = model.card.feature_mode;
-    let coverage_cfg = mesa_similarity::CoverageConfig {
-        calibration: model.calibration_for(&mesa_similarity::backends::calibration_key(
-            "coverage",
-            FeatureMode::SharedMap,
-        )),
-        ..model.card.coverage
-    };
-    let area = model.card.area;
-    let mut sim = LearnedSimilarity::new(&xfeat, model, &pair.rgb0, &pair.rgb1, mode).unwrap();
-    let s = sim.score(&refs).unwrap();
-    assert!(s.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(
-        s[0] > s[1] + 0.3,
-        "learned: true {} vs disjoint {}",
-        s[0],
-        s[1]
-    );
-    // Shared-map coverage (whole-image patch matches) with the card's calibration.
-    let mut cov = mesa_similarity::CoverageSimilarity::new(
-        &xfeat,
-        &pair.rgb0,
-        &pair.rgb1,
-        area,
-        FeatureMode::SharedMap,
-        coverage_cfg,
-    )
-    .unwrap();
-    let c = cov.score(&refs).unwrap();
-    assert!(c.iter().all(|x| (0.0..=1.0).contains(x)));
-    assert!(
-        c[0] > 0.5 && c[1] < 0.1,
-        "coverage: true {} vs disjoint {}",
-        c[0],
-        c[1]
-    );
 }
 
 /// The learned cascade (shared map): with `head_top_k = 1` the head scores exactly each row's

@@ -1,7 +1,9 @@
 //! Seeded scene and camera-pair generation.
 //!
 //! Everything is drawn from one `ChaCha8Rng` seeded with the pair's seed, so a seed fixes the
-//! room, the objects, their textures, the cameras and the lighting (bit for bit).
+//! room, the objects, their textures, the cameras and the lighting (bit for bit). View 1's blur
+//! is drawn from stream 1 of the same seed ([`PHOTOMETRIC_STREAM`]), so switching the blur on
+//! or off changes neither the scene nor the cameras.
 
 use mesa_core::Size;
 use rand::{Rng, SeedableRng};
@@ -11,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::SynthError;
 use crate::gt;
 use crate::math::{Intrinsics, RigidTransform, Vec3};
-use crate::render::{render_view, Camera, Lighting, RenderMode, RenderedView};
+use crate::render::{blur_colour, render_view, Camera, Lighting, RenderMode, RenderedView};
 use crate::scene::{BoxObject, ObjectKind, Room, Scene};
 use crate::texture::{PhotoSet, Rgb, Texture};
 
@@ -26,6 +28,10 @@ pub enum Viewpoint {
     Medium,
     /// Orbit 25–45° (baseline ≈ 1–2.7 m).
     Large,
+    /// Wide baseline (ScanNet-1500-like): orbit 30–90°, distance ratio 0.6–1.4, height change up
+    /// to 0.5 m, roll of either camera up to 30°, target jitter up to 0.4 m (baseline ≈ 1.1–3.9 m),
+    /// co-visibility at least 0.25.
+    Wide,
 }
 
 impl std::str::FromStr for Viewpoint {
@@ -35,7 +41,8 @@ impl std::str::FromStr for Viewpoint {
             "small" => Ok(Viewpoint::Small),
             "medium" => Ok(Viewpoint::Medium),
             "large" => Ok(Viewpoint::Large),
-            _ => Err(format!("unknown viewpoint '{s}' (small|medium|large)")),
+            "wide" => Ok(Viewpoint::Wide),
+            _ => Err(format!("unknown viewpoint '{s}' (small|medium|large|wide)")),
         }
     }
 }
@@ -63,6 +70,14 @@ pub struct ViewpointRanges {
 }
 
 impl Viewpoint {
+    /// Every level, from the smallest change to the widest.
+    pub const ALL: [Viewpoint; 4] = [
+        Viewpoint::Small,
+        Viewpoint::Medium,
+        Viewpoint::Large,
+        Viewpoint::Wide,
+    ];
+
     /// The default ranges of this level.
     pub fn ranges(self) -> ViewpointRanges {
         match self {
@@ -93,8 +108,36 @@ impl Viewpoint {
                 baseline_m: None,
                 min_covisibility: 0.2,
             },
+            Viewpoint::Wide => ViewpointRanges {
+                orbit_deg: (30.0, 90.0),
+                distance_ratio: (0.6, 1.4),
+                height_change_m: 0.5,
+                roll_deg: 30.0,
+                target_jitter_m: 0.4,
+                baseline_m: None,
+                min_covisibility: WIDE_MIN_COVISIBILITY,
+            },
         }
     }
+}
+
+/// Minimum co-visibility of [`Viewpoint::Wide`] pairs.
+/// At 640×480 every one of seeds 0–99 generates with it (the co-visibility draws of the
+/// accepted pairs then range 0.25–0.76, median 0.41; relative rotations 29–106°, median 61°).
+const WIDE_MIN_COVISIBILITY: f64 = 0.25;
+
+/// The RNG stream (of the pair's seed) that photometric draws of view 1 (its blur) come from.
+pub const PHOTOMETRIC_STREAM: u64 = 1;
+
+/// Largest accepted blur sigma, pixels.
+const MAX_BLUR_SIGMA_PX: f64 = 20.0;
+
+fn is_zero_range(r: &(f64, f64)) -> bool {
+    *r == (0.0, 0.0)
+}
+
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
 }
 
 /// Parameters of [`generate_pair`].
@@ -114,6 +157,10 @@ pub struct PairParams {
     pub photo_count: usize,
     /// Object count range (inclusive).
     pub objects: (usize, usize),
+    /// Range of the Gaussian blur sigma of view 1's colour, pixels (drawn per pair; `(0, 0)`:
+    /// no blur). Depth, ids and masks are not blurred.
+    #[serde(default, skip_serializing_if = "is_zero_range")]
+    pub blur_sigma_px: (f64, f64),
 }
 
 impl PairParams {
@@ -127,6 +174,7 @@ impl PairParams {
             lighting_change: false,
             photo_count: 0,
             objects: (3, 12),
+            blur_sigma_px: (0.0, 0.0),
         }
     }
 }
@@ -153,6 +201,10 @@ pub struct SyntheticPair {
     /// Co-visibility measured at generation (low resolution): the smaller of the two
     /// directions' fractions of depth-consistent warped pixels.
     pub covisibility: f64,
+    /// Gaussian blur sigma of view 1's colour, pixels (0: none), drawn from
+    /// [`PairParams::blur_sigma_px`].
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub blur_sigma_px: f64,
 }
 
 impl SyntheticPair {
@@ -173,10 +225,11 @@ impl SyntheticPair {
     pub fn rotation_deg(&self) -> f64 {
         self.cam1_from_cam0().rotation.rotation_angle().to_degrees()
     }
-    /// Renders both views (single-threaded each).
+    /// Renders both views (single-threaded each); view 1's colour is blurred by
+    /// [`SyntheticPair::blur_sigma_px`] (its depth and ids are not).
     pub fn render(&self, photos: &PhotoSet) -> [RenderedView; 2] {
         let _span = tracing::info_span!("render_pair", seed = self.seed).entered();
-        [0, 1].map(|i| {
+        let mut views = [0, 1].map(|i| {
             render_view(
                 &self.scene,
                 &self.cameras[i],
@@ -184,7 +237,11 @@ impl SyntheticPair {
                 photos,
                 RenderMode::Full,
             )
-        })
+        });
+        if self.blur_sigma_px > 0.0 {
+            views[1].colour = blur_colour(&views[1].colour, self.blur_sigma_px);
+        }
+        views
     }
 }
 
@@ -204,7 +261,8 @@ pub fn generate_pair(seed: u64, params: &PairParams) -> Result<SyntheticPair, Sy
     for _ in 0..SCENE_TRIES {
         let scene = random_scene(&mut rng, params);
         for _ in 0..CAMERA_TRIES {
-            if let Some(pair) = random_cameras(&mut rng, &scene, params, seed) {
+            if let Some(mut pair) = random_cameras(&mut rng, &scene, params, seed) {
+                pair.blur_sigma_px = draw_blur_sigma(seed, params.blur_sigma_px);
                 return Ok(pair);
             }
         }
@@ -213,6 +271,17 @@ pub fn generate_pair(seed: u64, params: &PairParams) -> Result<SyntheticPair, Sy
         seed,
         tries: SCENE_TRIES * CAMERA_TRIES,
     })
+}
+
+/// View 1's blur sigma: uniform in `range`, drawn from [`PHOTOMETRIC_STREAM`] of `seed`; no
+/// draw (0) when the range is `(0, 0)`.
+fn draw_blur_sigma(seed: u64, range: (f64, f64)) -> f64 {
+    if is_zero_range(&range) {
+        return 0.0;
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    rng.set_stream(PHOTOMETRIC_STREAM);
+    uniform(&mut rng, range)
 }
 
 fn validate(p: &PairParams) -> Result<(), SynthError> {
@@ -247,6 +316,10 @@ fn validate(p: &PairParams) -> Result<(), SynthError> {
     }
     if p.objects.0 > p.objects.1 || p.objects.1 > 64 {
         return bad("objects must be an ordered range with at most 64 objects");
+    }
+    let b = p.blur_sigma_px;
+    if !ok_range(b) || b.0 < 0.0 || b.1 > MAX_BLUR_SIGMA_PX {
+        return bad("blur_sigma_px must be an ordered range within 0..=20 pixels");
     }
     Ok(())
 }
@@ -627,6 +700,7 @@ fn random_cameras(
         cameras,
         lighting: [light0, light1],
         covisibility,
+        blur_sigma_px: 0.0,
     })
 }
 
@@ -721,6 +795,60 @@ mod tests {
     }
 
     #[test]
+    fn viewpoints_parse_by_name() {
+        for vp in Viewpoint::ALL {
+            let name = serde_json::to_value(vp).unwrap();
+            let name = name.as_str().unwrap();
+            assert_eq!(name.parse::<Viewpoint>(), Ok(vp));
+            assert_eq!(name.to_uppercase().parse::<Viewpoint>(), Ok(vp));
+        }
+        assert_eq!("wide".parse::<Viewpoint>(), Ok(Viewpoint::Wide));
+        let e = "huge".parse::<Viewpoint>().unwrap_err();
+        assert!(e.contains("wide"), "{e}");
+    }
+
+    /// At the default 640×480, ≥ 80 % of 100 seeds generate (all of them, at this writing),
+    /// and every pair is wide: the orbit of ≥ 30° shows in the relative rotation (the target
+    /// jitter can take a little of it back), and the views share at least a quarter of each.
+    #[test]
+    fn wide_pairs_are_wide_and_most_seeds_generate() {
+        let params = PairParams::new(Viewpoint::Wide);
+        let r = Viewpoint::Wide.ranges();
+        assert!(r.orbit_deg.0 >= 30.0 && r.min_covisibility >= 0.15);
+        let mut ok = 0;
+        let mut rotations = Vec::new();
+        for seed in 0..100 {
+            let Ok(pair) = generate_pair(seed, &params) else {
+                continue;
+            };
+            ok += 1;
+            assert!(pair.covisibility >= r.min_covisibility);
+            let rot = pair.rotation_deg();
+            // Orbit ≤ 90°, plus both rolls (≤ 30° each) and the jitter.
+            assert!((25.0..=160.0).contains(&rot), "seed {seed}: {rot}°");
+            rotations.push(rot);
+            assert!(pair.baseline_m() > 0.5, "seed {seed}");
+            for c in &pair.cameras {
+                assert!(free_space(&pair.scene, c.world_from_camera.translation));
+            }
+        }
+        assert!(ok >= 80, "only {ok} of 100 seeds generated");
+        rotations.sort_by(f64::total_cmp);
+        let median = rotations[rotations.len() / 2];
+        assert!(median > 45.0, "median rotation {median}°");
+    }
+
+    #[test]
+    fn wide_generation_is_deterministic_per_seed() {
+        let params = PairParams::new(Viewpoint::Wide);
+        let a = generate_pair(17, &params).unwrap();
+        let b = generate_pair(17, &params).unwrap();
+        assert_eq!(a, b);
+        let c = generate_pair(18, &params).unwrap();
+        assert_ne!(a.cameras, c.cameras);
+    }
+
+    #[test]
     fn bad_params_are_errors() {
         let p = PairParams {
             size: Size::new(0, 10),
@@ -730,6 +858,16 @@ mod tests {
         let mut p = PairParams::default();
         p.ranges.orbit_deg = (30.0, 10.0);
         assert!(generate_pair(1, &p).is_err());
+        for blur in [(1.0, 0.5), (-0.5, 1.0), (0.0, 25.0), (0.0, f64::NAN)] {
+            let p = PairParams {
+                blur_sigma_px: blur,
+                ..PairParams::default()
+            };
+            assert!(
+                matches!(generate_pair(1, &p), Err(SynthError::Param(_))),
+                "{blur:?}"
+            );
+        }
     }
 
     #[test]

@@ -30,6 +30,8 @@ pub use error::SynthError;
 pub use generate::{generate_pair, PairParams, SyntheticPair, Viewpoint, ViewpointRanges};
 pub use math::{Intrinsics, Mat3, RigidTransform, Vec3};
 pub use mesa_core::Size;
-pub use render::{render_view, Camera, DepthMap, IdMap, Lighting, RenderMode, RenderedView};
+pub use render::{
+    blur_colour, render_view, Camera, DepthMap, IdMap, Lighting, RenderMode, RenderedView,
+};
 pub use scene::Scene;
 pub use texture::{PhotoSet, Texture};

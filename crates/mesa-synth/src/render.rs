@@ -287,6 +287,24 @@ pub fn render_view(
     }
 }
 
+/// `image` blurred by a Gaussian of `sigma_px` pixels per channel (separable, clamped borders:
+/// mesa-segment's [`mesa_segment::gaussian_blur`]); values rounded back to 8 bits. Sigmas
+/// below 0.01 px leave the image as it is.
+pub fn blur_colour(image: &RgbImage, sigma_px: f64) -> RgbImage {
+    let size = image.size();
+    let n = size.area();
+    let raw = image.as_raw();
+    let mut out = vec![0u8; 3 * n];
+    for c in 0..3 {
+        let plane: Vec<f32> = raw.iter().skip(c).step_by(3).map(|&v| v as f32).collect();
+        let blurred = mesa_segment::gaussian_blur(&plane, size, sigma_px as f32);
+        for (i, v) in blurred.into_iter().enumerate() {
+            out[3 * i + c] = (v + 0.5).clamp(0.0, 255.0) as u8;
+        }
+    }
+    RgbImage::from_raw(size.width, size.height, out).unwrap_or_else(|_| image.clone())
+}
+
 /// Colour of surface point `p` (world frame) under `lighting`.
 fn shade(
     scene: &Scene,

@@ -18,7 +18,7 @@ use mesa_energy::{GraphMatcher, MatcherConfig};
 use serde::{Deserialize, Serialize};
 
 pub use mesa_a2pm::{A2pmConfig, PointMatches, GLOBAL_COLLECT_BELOW};
-pub use mesa_energy::{AreaMatch, Directions, MatchStats};
+pub use mesa_energy::{AreaMatch, DirectionRule, Directions, MatchStats};
 
 /// Errors of the pipeline, by stage.
 #[derive(Debug, thiserror::Error)]

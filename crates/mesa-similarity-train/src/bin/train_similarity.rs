@@ -19,17 +19,17 @@ use mesa_similarity::backends::{
     CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedSimilarity,
 };
 use mesa_similarity::calibration::{fit_anchored_overlap, Calibration};
-use mesa_similarity::data::{
+use mesa_similarity::head::HeadConfig;
+use mesa_similarity::model::{blank_card, LearnedModel};
+use mesa_similarity_train::data::{
     homography_pair, list_photos, load_rgb, resize_rgb, sample_training_pair, AreaPairSample,
     GeometricPair,
 };
-use mesa_similarity::eval::{
-    area_refs, figures, load_homography_pair, load_rgbd_pair, sample_triplets, BackendFigures,
-    EvalPair, GRAPH_SIZE,
+use mesa_similarity_train::eval::{
+    area_refs, figures, load_homography_pair, load_rgbd_pair, open_rgbd_kinect, sample_triplets,
+    BackendFigures, EvalPair, GRAPH_SIZE,
 };
-use mesa_similarity::head::HeadConfig;
-use mesa_similarity::metrics::{ranking_accuracy, roc_auc};
-use mesa_similarity::model::{blank_card, LearnedModel};
+use mesa_similarity_train::metrics::{ranking_accuracy, roc_auc};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde_json::json;
@@ -37,7 +37,9 @@ use tch::nn::OptimizerConfig;
 use tch::{Device, Kind, Tensor};
 
 #[derive(Parser, Debug)]
-#[command(about = "Train the learned area-similarity head (mesa-similarity)")]
+#[command(
+    about = "Train the learned area-similarity head (mesa-similarity; crate mesa-similarity-train)"
+)]
 struct Args {
     /// Optimisation steps.
     #[arg(long, default_value_t = 300)]
@@ -236,7 +238,6 @@ impl Source {
     }
 }
 
-#[cfg(feature = "synth")]
 fn render_synth(seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
     let photos = mesa_synth::PhotoSet::default();
     let levels = [
@@ -246,7 +247,11 @@ fn render_synth(seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
     ];
     seeds
         .filter_map(|s| {
-            match mesa_similarity::synthetic::synthetic_pair(s, levels[(s % 3) as usize], &photos) {
+            match mesa_similarity_train::synthetic::synthetic_pair(
+                s,
+                levels[(s % 3) as usize],
+                &photos,
+            ) {
                 Ok(p) => Some(p),
                 Err(e) => {
                     eprintln!("synthetic seed {s} skipped: {e}");
@@ -255,11 +260,6 @@ fn render_synth(seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
             }
         })
         .collect()
-}
-
-#[cfg(not(feature = "synth"))]
-fn render_synth(_seeds: std::ops::Range<u64>) -> Vec<EvalPair> {
-    Vec::new()
 }
 
 fn pair_metrics(raw: &[f32], overlap: &[f32]) -> (Option<f64>, Option<f64>) {
@@ -604,15 +604,20 @@ fn held_out_sets(root: Option<PathBuf>, synth: Vec<EvalPair>) -> Vec<(String, Ve
             Ok(p) => sets.push(("oxford-boat 1→2".to_string(), vec![p])),
             Err(e) => eprintln!("oxford-boat skipped: {e}"),
         }
-        let rgbd = root.join("rgbd-kinect");
-        let pairs: Vec<EvalPair> = [(1, 2), (2, 3), (3, 4), (4, 5), (1, 3), (2, 4), (3, 5)]
-            .iter()
-            .filter_map(|&(i, j)| {
-                load_rgbd_pair(&rgbd, i, j)
-                    .map_err(|e| eprintln!("rgbd {i}-{j} skipped: {e}"))
-                    .ok()
-            })
-            .collect();
+        let pairs: Vec<EvalPair> = match open_rgbd_kinect(&root.join("rgbd-kinect")) {
+            Ok(rgbd) => [(1, 2), (2, 3), (3, 4), (4, 5), (1, 3), (2, 4), (3, 5)]
+                .iter()
+                .filter_map(|&(i, j)| {
+                    load_rgbd_pair(&rgbd, i, j)
+                        .map_err(|e| eprintln!("rgbd {i}-{j} skipped: {e}"))
+                        .ok()
+                })
+                .collect(),
+            Err(e) => {
+                eprintln!("rgbd-kinect skipped: {e}");
+                Vec::new()
+            }
+        };
         if !pairs.is_empty() {
             sets.push(("rgbd-kinect".to_string(), pairs));
         }

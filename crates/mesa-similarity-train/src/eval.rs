@@ -9,15 +9,16 @@ use mesa_core::{AreaImageRef, BoxF, ImageSide, RgbImage, Size};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::area::GrayImage;
-use crate::calibration::Calibration;
+use mesa_eval::datasets::{read_matrix3, GtSpec, RgbdSequence};
+use mesa_eval::{DepthMap, DepthPose, EvalError, Homography, Intrinsics};
+use mesa_similarity::{AreaImageConfig, Calibration, GrayImage};
+
 use crate::data::{
-    label_box_pair, load_rgb, pair_from_homography, resize_rgb, sample_box_pair, GeometricPair,
-    PairKind,
+    label_box_pair, load_rgb, pair_from_gt, resize_rgb, sample_box_pair, GeometricPair, PairKind,
 };
-use crate::geometry::{field_from_depth, quaternion_to_matrix, Homography, PosedCamera};
+use crate::geometry::scale_offset;
 use crate::metrics::{ranking_accuracy, roc_auc, spearman};
-use crate::{AreaImageConfig, SimilarityError};
+use crate::TrainError;
 
 /// The graph frame evaluation images are resized to.
 pub const GRAPH_SIZE: Size = Size::new(640, 480);
@@ -53,44 +54,33 @@ impl EvalPair {
 }
 
 /// A homography pair from two image files and an `H` file (Oxford convention: pixel centres on
-/// integers), resized to the graph frame.
+/// integers, converted by mesa-eval's [`Homography::from_pixel_centre_convention`]), resized to
+/// the graph frame.
 pub fn load_homography_pair(
     img0: &Path,
     img1: &Path,
     h_file: &Path,
-) -> Result<EvalPair, SimilarityError> {
+) -> Result<EvalPair, TrainError> {
     let a = load_rgb(img0)?;
     let b = load_rgb(img1)?;
-    let text = std::fs::read_to_string(h_file).map_err(|e| SimilarityError::BadFile {
-        path: h_file.into(),
-        message: e.to_string(),
-    })?;
-    let h = Homography::parse(&text).ok_or_else(|| SimilarityError::BadFile {
-        path: h_file.into(),
-        message: "expected 9 finite numbers".into(),
-    })?;
-    let h = Homography::from_centre_convention(h);
-    let s0 = Homography::scale_offset(
+    let h = read_matrix3(h_file)?;
+    let h = Homography::from_pixel_centre_convention(h, a.size(), b.size())?.image1_from_image0;
+    let s0 = scale_offset(
         a.width() as f64 / GRAPH_SIZE.width as f64,
         a.height() as f64 / GRAPH_SIZE.height as f64,
         0.0,
         0.0,
     );
-    let s1 = Homography::scale_offset(
+    let s1 = scale_offset(
         GRAPH_SIZE.width as f64 / b.width() as f64,
         GRAPH_SIZE.height as f64 / b.height() as f64,
         0.0,
         0.0,
     );
-    let h_graph = s1.then_after(&h).then_after(&s0);
+    let gt = Homography::new(s1.mul(&h).mul(&s0), GRAPH_SIZE, GRAPH_SIZE)?;
     let (a, b) = (resize_rgb(&a, GRAPH_SIZE), resize_rgb(&b, GRAPH_SIZE));
     let name = format!("{} → {}", img0.display(), img1.display());
-    let geometry = pair_from_homography(
-        name,
-        GrayImage::from_rgb(&a),
-        GrayImage::from_rgb(&b),
-        &h_graph,
-    );
+    let geometry = pair_from_gt(name, GrayImage::from_rgb(&a), GrayImage::from_rgb(&b), &gt);
     Ok(EvalPair {
         rgb0: a,
         rgb1: b,
@@ -98,104 +88,63 @@ pub fn load_homography_pair(
     })
 }
 
-fn read_pgm16(path: &Path) -> Result<(Size, Vec<u16>), SimilarityError> {
-    let bad = |m: &str| SimilarityError::BadFile {
-        path: path.into(),
-        message: m.into(),
-    };
-    let bytes = std::fs::read(path).map_err(|e| bad(&e.to_string()))?;
-    // Header: P5 <ws> width <ws> height <ws> maxval <single ws> data (comments not supported).
-    let mut fields = Vec::new();
-    let mut i = 0;
-    while fields.len() < 4 && i < bytes.len() {
-        while i < bytes.len() && bytes[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        let s = i;
-        while i < bytes.len() && !bytes[i].is_ascii_whitespace() {
-            i += 1;
-        }
-        fields.push(String::from_utf8_lossy(&bytes[s..i]).to_string());
-    }
-    i += 1;
-    if fields.len() < 4 || fields[0] != "P5" {
-        return Err(bad("not a binary PGM (P5)"));
-    }
-    let w: u32 = fields[1].parse().map_err(|_| bad("bad width"))?;
-    let h: u32 = fields[2].parse().map_err(|_| bad("bad height"))?;
-    let maxval: u32 = fields[3].parse().map_err(|_| bad("bad maxval"))?;
-    let n = (w * h) as usize;
-    let data = &bytes[i.min(bytes.len())..];
-    let v = if maxval > 255 {
-        if data.len() < 2 * n {
-            return Err(bad("truncated 16-bit data"));
-        }
-        data.chunks_exact(2)
-            .take(n)
-            .map(|c| u16::from_be_bytes([c[0], c[1]]))
-            .collect()
-    } else {
-        if data.len() < n {
-            return Err(bad("truncated 8-bit data"));
-        }
-        data[..n].iter().map(|&b| b as u16).collect()
-    };
-    Ok((Size::new(w, h), v))
+/// Intrinsics of the `rgbd-kinect` set (colour and depth registered), OpenCV convention.
+pub const RGBD_KINECT_INTRINSICS: Intrinsics = Intrinsics::new(518.0, 519.0, 325.5, 253.5);
+
+/// Relative depth tolerance of the RGB-D occlusion test (mesa-eval's
+/// `|d₁ − z| / z < tolerance`, see [`DepthPose`]).
+pub const RGBD_DEPTH_CONSISTENCY: f64 = 0.05;
+
+/// Opens the `rgbd-kinect` set: `color/N.png`, `depth/N.pgm` (mm), `poses.txt` camera-to-world
+/// `tx ty tz qx qy qz qw` (mesa-eval's [`RgbdSequence`]), intrinsics [`RGBD_KINECT_INTRINSICS`].
+pub fn open_rgbd_kinect(dir: &Path) -> Result<RgbdSequence, TrainError> {
+    Ok(RgbdSequence::open(
+        dir,
+        Some(RGBD_KINECT_INTRINSICS),
+        0.001,
+    )?)
 }
 
-/// The RGB-D pair `(i, j)` of the `rgbd-kinect` set (colour/N.png, depth/N.pgm in mm,
-/// poses.txt camera-to-world `tx ty tz qx qy qz qw`, intrinsics 518/519/325.5/253.5).
-pub fn load_rgbd_pair(dir: &Path, i: usize, j: usize) -> Result<EvalPair, SimilarityError> {
-    let poses_path = dir.join("poses.txt");
-    let text = std::fs::read_to_string(&poses_path).map_err(|e| SimilarityError::BadFile {
-        path: poses_path.clone(),
-        message: e.to_string(),
-    })?;
-    let poses: Vec<Vec<f64>> = text
-        .lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            l.split_whitespace()
-                .filter_map(|t| t.parse().ok())
-                .collect()
-        })
-        .collect();
-    let cam =
-        |k: usize| -> Result<PosedCamera, SimilarityError> {
-            let p = poses.get(k - 1).filter(|p| p.len() == 7).ok_or_else(|| {
-                SimilarityError::BadFile {
-                    path: poses_path.clone(),
-                    message: format!("line {k}: expected 7 numbers"),
-                }
-            })?;
-            Ok(PosedCamera {
-                intrinsics: [518.0, 519.0, 325.5, 253.5],
-                world_from_camera_r: quaternion_to_matrix([p[3], p[4], p[5], p[6]]),
-                world_from_camera_t: [p[0], p[1], p[2]],
-            })
-        };
-    let (c0, c1) = (cam(i)?, cam(j)?);
-    let rgb0 = load_rgb(&dir.join(format!("color/{i}.png")))?;
-    let rgb1 = load_rgb(&dir.join(format!("color/{j}.png")))?;
-    let (s0, d0) = read_pgm16(&dir.join(format!("depth/{i}.pgm")))?;
-    let (s1, d1) = read_pgm16(&dir.join(format!("depth/{j}.pgm")))?;
-    if s0 != rgb0.size() || s1 != rgb1.size() || s0 != s1 {
-        return Err(SimilarityError::BadFile {
-            path: dir.into(),
+/// The RGB-D pair of 1-based frames `(i, j)` of `sequence`, with mesa-eval's [`DepthPose`]
+/// ground truth (tolerance [`RGBD_DEPTH_CONSISTENCY`]).
+pub fn load_rgbd_pair(sequence: &RgbdSequence, i: usize, j: usize) -> Result<EvalPair, TrainError> {
+    let pair = sequence.pair(i, j)?;
+    let GtSpec::Depth {
+        depth0,
+        depth1,
+        metres_per_unit,
+    } = &pair.gt
+    else {
+        return Err(TrainError::GroundTruth(EvalError::Invalid(format!(
+            "{}: an RGB-D pair without depth",
+            pair.name
+        ))));
+    };
+    let (Some(k0), Some(k1), Some(cam1_from_cam0)) = (pair.k0, pair.k1, pair.cam1_from_cam0) else {
+        return Err(TrainError::GroundTruth(EvalError::Invalid(format!(
+            "{}: an RGB-D pair without intrinsics or pose",
+            pair.name
+        ))));
+    };
+    let rgb0 = load_rgb(&pair.image0)?;
+    let rgb1 = load_rgb(&pair.image1)?;
+    let d0 = DepthMap::load(depth0, *metres_per_unit)?;
+    let d1 = DepthMap::load(depth1, *metres_per_unit)?;
+    if d0.size != rgb0.size() || d1.size != rgb1.size() || d0.size != d1.size {
+        return Err(TrainError::BadFile {
+            path: sequence.dir.clone(),
             message: "colour and depth sizes differ".into(),
         });
     }
-    let m0: Vec<f32> = d0.iter().map(|&v| v as f32 / 1000.0).collect();
-    let m1: Vec<f32> = d1.iter().map(|&v| v as f32 / 1000.0).collect();
-    let field01 = field_from_depth(&m0, &m1, s0, &c0, &c1, 0.05);
-    let field10 = field_from_depth(&m1, &m0, s0, &c1, &c0, 0.05);
-    let geometry = GeometricPair {
-        name: format!("rgbd-kinect {i}→{j}"),
-        gray0: GrayImage::from_rgb(&rgb0),
-        gray1: GrayImage::from_rgb(&rgb1),
-        field01,
-        field10,
-    };
+    let (s0, s1) = (rgb0.size(), rgb1.size());
+    let mut gt = DepthPose::new(d0, d1, k0, k1, s0, s1, cam1_from_cam0)?;
+    gt.depth_consistency = RGBD_DEPTH_CONSISTENCY;
+    let geometry = pair_from_gt(
+        format!("rgbd-kinect {i}→{j}"),
+        GrayImage::from_rgb(&rgb0),
+        GrayImage::from_rgb(&rgb1),
+        &gt,
+    );
     Ok(EvalPair {
         rgb0,
         rgb1,

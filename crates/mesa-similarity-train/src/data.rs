@@ -1,15 +1,20 @@
-//! Training and evaluation data: image pairs with a ground-truth correspondence field (random
+//! Training and evaluation data: image pairs with ground-truth correspondence fields (random
 //! homographies + photometric changes on real photos; depth + pose pairs), and area pairs
-//! sampled on them with per-patch labels.
+//! sampled on them with per-patch labels. The ground truth is a `mesa-eval` [`GtGeometry`]
+//! rasterised by [`crate::geometry`].
 
 use std::path::{Path, PathBuf};
 
 use mesa_core::{BoxF, RgbImage, Size};
+use mesa_eval::geometry::{homography_from_four_points, Mat3};
+use mesa_eval::{GtGeometry, Homography};
+use mesa_similarity::{AreaImageConfig, GrayImage};
 use rand::Rng;
 
-use crate::area::{AreaImageConfig, GrayImage};
-use crate::geometry::{patch_labels, CorrespondenceField, Homography};
-use crate::SimilarityError;
+use crate::geometry::{
+    fields, identity_homography, patch_labels, warp_into_image1, CorrespondenceField,
+};
+use crate::TrainError;
 
 /// An image pair with correspondence fields in both directions (graph frame).
 #[derive(Debug, Clone)]
@@ -47,8 +52,8 @@ pub struct AreaPairSample {
 }
 
 /// Loads an image file (PNG/JPEG, optionally gzipped as `*.gz`) as RGB.
-pub fn load_rgb(path: &Path) -> Result<RgbImage, SimilarityError> {
-    let bad = |m: String| SimilarityError::BadFile {
+pub fn load_rgb(path: &Path) -> Result<RgbImage, TrainError> {
+    let bad = |m: String| TrainError::BadFile {
         path: path.to_path_buf(),
         message: m,
     };
@@ -118,16 +123,16 @@ pub fn list_photos(dirs: &[PathBuf], exclude: &[&str]) -> Vec<PathBuf> {
     out
 }
 
-/// A random homography of a `size` image: rotation (±`max_rot` rad), scale
+/// A random homography of a `size` image (image frame): rotation (±`max_rot` rad), scale
 /// (`[1/max_scale, max_scale]`), perspective corner jitter (± `jitter`·size) and a shift,
-/// composed about the image centre.
+/// composed about the image centre. The identity when the drawn corners are degenerate.
 pub fn random_homography(
     rng: &mut impl Rng,
     size: Size,
     max_rot: f64,
     max_scale: f64,
     jitter: f64,
-) -> Homography {
+) -> Mat3 {
     let (w, h) = (size.width as f64, size.height as f64);
     let (cx, cy) = (w / 2.0, h / 2.0);
     let rot: f64 = rng.random_range(-max_rot..=max_rot);
@@ -152,7 +157,7 @@ pub fn random_homography(
         p.0 += tx;
         p.1 += ty;
     }
-    Homography::from_four_points(src, dst).unwrap_or(Homography::IDENTITY)
+    homography_from_four_points(src, dst).unwrap_or(Mat3::IDENTITY)
 }
 
 /// Random photometric change: gain, bias, gamma, Gaussian-ish noise, in place.
@@ -173,23 +178,23 @@ pub fn photometric(rng: &mut impl Rng, img: &mut GrayImage, strength: f32) {
 pub fn homography_pair(rng: &mut impl Rng, photo: &GrayImage, name: &str) -> GeometricPair {
     let size = photo.size;
     let h = random_homography(rng, size, 0.5, 1.6, 0.12);
-    let mut gray1 = photo.warped(&h, size, 0.0).unwrap_or_else(|| photo.clone());
+    let gt = Homography::new(h, size, size).unwrap_or_else(|_| identity_homography(size));
+    let mut gray1 = warp_into_image1(photo, &gt, 0.0);
     let mut gray0 = photo.clone();
     photometric(rng, &mut gray0, 0.3);
     photometric(rng, &mut gray1, 1.0);
-    pair_from_homography(name.to_string(), gray0, gray1, &h)
+    pair_from_gt(name.to_string(), gray0, gray1, &gt)
 }
 
-/// A pair from two images related by `h` (image 0 → image 1, corner convention).
-pub fn pair_from_homography(
+/// A pair from two images related by the ground truth `gt` (image frames; `gray0` of size
+/// `gt.size0()`, `gray1` of size `gt.size1()`): a [`Homography`] or a depth + pose GT.
+pub fn pair_from_gt(
     name: String,
     gray0: GrayImage,
     gray1: GrayImage,
-    h: &Homography,
+    gt: &dyn GtGeometry,
 ) -> GeometricPair {
-    let field01 = CorrespondenceField::from_homography(h, gray0.size, gray1.size);
-    let hi = h.inverse().unwrap_or(Homography::IDENTITY);
-    let field10 = CorrespondenceField::from_homography(&hi, gray1.size, gray0.size);
+    let (field01, field10) = fields(gt);
     GeometricPair {
         name,
         gray0,
@@ -199,7 +204,7 @@ pub fn pair_from_homography(
     }
 }
 
-/// Kinds of area pair drawn by [`sample_area_pair`].
+/// Kinds of area pair drawn by [`sample_box_pair`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum PairKind {
     /// The counterpart box of area 0 with small jitter (usually > 30 % overlap).
