@@ -7,13 +7,23 @@ use serde::{Deserialize, Serialize};
 
 use crate::AreaGraphError;
 
+/// Largest accepted width or height of [`AreaGraphConfig::graph_frame`] (every mask, the
+/// graph-frame images and the backbone's feature maps live in that frame: beyond this they do not
+/// fit in memory).
+pub const MAX_GRAPH_FRAME_SIDE: u32 = 4096;
+/// Largest accepted [`AreaGraphConfig::kmeans_max_k`].
+pub const MAX_KMEANS_K: usize = 1024;
+/// Largest accepted [`AreaGraphConfig::kmeans_max_iterations`].
+pub const MAX_KMEANS_ITERATIONS: usize = 100_000;
+
 /// Parameters of Area Graph construction (design §4). Sizes are box areas in graph-frame px².
 ///
 /// Loadable from JSON or TOML; missing fields take the defaults below.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct AreaGraphConfig {
-    /// Frame in which masks, areas and the graph live (default 640×480).
+    /// Frame in which masks, areas and the graph live (default 640×480; each side at most
+    /// [`MAX_GRAPH_FRAME_SIDE`]).
     pub graph_frame: Size,
     /// T_s: an area whose box is smaller than this is screened out (default 80² = 6400).
     pub min_area_size: f32,
@@ -116,59 +126,101 @@ impl AreaGraphConfig {
         parsed.map_err(|e| file_err(e.to_string()))
     }
 
-    /// Checks ranges and consistency.
+    /// Checks ranges and consistency; the error names the offending field
+    /// ([`AreaGraphError::InvalidField`]).
     pub fn validate(&self) -> Result<(), AreaGraphError> {
-        let bad = |m: String| Err(AreaGraphError::Config(m));
-        if self.graph_frame.width == 0 || self.graph_frame.height == 0 {
-            return bad("graph_frame must be non-empty".into());
+        fn bad(field: &'static str, message: String) -> Result<(), AreaGraphError> {
+            Err(AreaGraphError::InvalidField { field, message })
         }
-        let finite = [
-            self.min_area_size,
-            self.max_aspect,
-            self.tiny_component_size,
-            self.delta_low,
-            self.delta_high,
-            self.fusion_max_centre_distance,
-            self.duplicate_corner_distance,
-            self.elbow_min_spread,
-            self.elbow_max_drop_ratio,
-        ];
-        if finite
-            .iter()
-            .chain(&self.level_thresholds)
-            .any(|v| !v.is_finite() || *v < 0.0)
+        let f = self.graph_frame;
+        if f.width == 0
+            || f.height == 0
+            || f.width > MAX_GRAPH_FRAME_SIDE
+            || f.height > MAX_GRAPH_FRAME_SIDE
         {
-            return bad("thresholds must be finite and non-negative".into());
+            return bad(
+                "graph_frame",
+                format!(
+                    "{}x{}: width and height must be in 1..={MAX_GRAPH_FRAME_SIDE}",
+                    f.width, f.height
+                ),
+            );
         }
+        let non_negative = [
+            ("min_area_size", self.min_area_size),
+            ("max_aspect", self.max_aspect),
+            ("tiny_component_size", self.tiny_component_size),
+            ("delta_low", self.delta_low),
+            ("delta_high", self.delta_high),
+            (
+                "fusion_max_centre_distance",
+                self.fusion_max_centre_distance,
+            ),
+            ("duplicate_corner_distance", self.duplicate_corner_distance),
+            ("elbow_min_spread", self.elbow_min_spread),
+            ("elbow_max_drop_ratio", self.elbow_max_drop_ratio),
+        ];
+        for (field, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(field, format!("{v}: must be a finite number >= 0"));
+            }
+        }
+        // From here on every value is finite (and the checked ones >= 0).
         let tl = &self.level_thresholds;
-        if tl[0] <= 0.0 || tl.windows(2).any(|w| w[0] >= w[1]) {
-            return bad(format!(
-                "level_thresholds must be positive and increasing, got {tl:?}"
-            ));
+        if tl.iter().any(|v| !v.is_finite()) || tl[0] <= 0.0 || tl.windows(2).any(|w| w[0] >= w[1])
+        {
+            return bad(
+                "level_thresholds",
+                format!("{tl:?}: must be finite, positive and increasing"),
+            );
         }
         if self.min_area_size < tl[0] {
-            return bad(format!(
-                "min_area_size ({}) must be at least level_thresholds[0] ({}): every area needs a level",
-                self.min_area_size, tl[0]
-            ));
+            return bad(
+                "min_area_size",
+                format!(
+                    "{} must be at least level_thresholds[0] ({}): every area needs a level",
+                    self.min_area_size, tl[0]
+                ),
+            );
         }
         if self.max_aspect < 1.0 {
-            return bad(format!("max_aspect must be ≥ 1, got {}", self.max_aspect));
+            return bad("max_aspect", format!("{}: must be >= 1", self.max_aspect));
         }
-        if !(self.delta_low < self.delta_high && self.delta_high <= 1.0 && self.delta_high > 0.0) {
-            return bad(format!(
-                "need 0 ≤ delta_low < delta_high ≤ 1, got {} and {}",
-                self.delta_low, self.delta_high
-            ));
+        if self.delta_high > 1.0 || self.delta_high <= 0.0 {
+            return bad(
+                "delta_high",
+                format!("{}: must be in (0, 1]", self.delta_high),
+            );
+        }
+        if self.delta_low >= self.delta_high {
+            return bad(
+                "delta_low",
+                format!(
+                    "{}: must be below delta_high ({}): need 0 <= delta_low < delta_high <= 1",
+                    self.delta_low, self.delta_high
+                ),
+            );
         }
         if self.source_level > 3 {
-            return bad(format!(
-                "source_level must be 0..=3, got {}",
-                self.source_level
-            ));
+            return bad(
+                "source_level",
+                format!("{}: must be in 0..=3", self.source_level),
+            );
         }
-        if self.kmeans_max_k == 0 || self.kmeans_max_iterations == 0 {
-            return bad("kmeans_max_k and kmeans_max_iterations must be ≥ 1".into());
+        if !(1..=MAX_KMEANS_K).contains(&self.kmeans_max_k) {
+            return bad(
+                "kmeans_max_k",
+                format!("{}: must be in 1..={MAX_KMEANS_K}", self.kmeans_max_k),
+            );
+        }
+        if !(1..=MAX_KMEANS_ITERATIONS).contains(&self.kmeans_max_iterations) {
+            return bad(
+                "kmeans_max_iterations",
+                format!(
+                    "{}: must be in 1..={MAX_KMEANS_ITERATIONS}",
+                    self.kmeans_max_iterations
+                ),
+            );
         }
         Ok(())
     }
@@ -225,5 +277,75 @@ mod tests {
         assert!(AreaGraphConfig::from_json_str(r#"{"level_thresholds": [1,2,2,4,5]}"#).is_err());
         assert!(AreaGraphConfig::from_json_str(r#"{"no_such_field": 1}"#).is_err());
         assert!(AreaGraphConfig::load(Path::new("/nonexistent/x.toml")).is_err());
+    }
+
+    /// The field each bad value is refused for (`(json, field)`), and the value in the message.
+    #[test]
+    fn every_refusal_names_its_field() {
+        let cases = [
+            (
+                r#"{"graph_frame": {"width": 0, "height": 480}}"#,
+                "graph_frame",
+            ),
+            (
+                r#"{"graph_frame": {"width": 20000, "height": 20000}}"#,
+                "graph_frame",
+            ),
+            (
+                r#"{"graph_frame": {"width": 640, "height": 4097}}"#,
+                "graph_frame",
+            ),
+            (r#"{"min_area_size": -1}"#, "min_area_size"),
+            (r#"{"max_aspect": 0.5}"#, "max_aspect"),
+            (r#"{"tiny_component_size": -5}"#, "tiny_component_size"),
+            (r#"{"delta_low": 0.9, "delta_high": 0.8}"#, "delta_low"),
+            (r#"{"delta_low": -0.1}"#, "delta_low"),
+            (r#"{"delta_high": 1.5}"#, "delta_high"),
+            (r#"{"delta_high": 0}"#, "delta_high"),
+            (
+                r#"{"fusion_max_centre_distance": -1}"#,
+                "fusion_max_centre_distance",
+            ),
+            (
+                r#"{"duplicate_corner_distance": -1}"#,
+                "duplicate_corner_distance",
+            ),
+            (r#"{"elbow_min_spread": -1}"#, "elbow_min_spread"),
+            (r#"{"elbow_max_drop_ratio": -1}"#, "elbow_max_drop_ratio"),
+            (
+                r#"{"level_thresholds": [0, 2, 3, 4, 5]}"#,
+                "level_thresholds",
+            ),
+            (r#"{"source_level": 4}"#, "source_level"),
+            (r#"{"kmeans_max_k": 0}"#, "kmeans_max_k"),
+            (r#"{"kmeans_max_k": 100000}"#, "kmeans_max_k"),
+            (r#"{"kmeans_max_iterations": 0}"#, "kmeans_max_iterations"),
+        ];
+        for (json, field) in cases {
+            match AreaGraphConfig::from_json_str(json) {
+                Err(AreaGraphError::InvalidField { field: f, message }) => {
+                    assert_eq!(f, field, "{json}: {message}")
+                }
+                other => panic!("{json}: expected InvalidField({field}), got {other:?}"),
+            }
+        }
+        // The largest frame is accepted.
+        let c = AreaGraphConfig {
+            graph_frame: Size::new(MAX_GRAPH_FRAME_SIDE, MAX_GRAPH_FRAME_SIDE),
+            ..Default::default()
+        };
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn file_errors_name_the_file_and_the_field() {
+        let dir = std::env::temp_dir().join(format!("mesa-ag-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("g.json");
+        std::fs::write(&p, r#"{"graph_frame": {"width": 20000, "height": 20000}}"#).unwrap();
+        let e = AreaGraphConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("g.json") && e.contains("graph_frame"), "{e}");
+        assert!(e.contains("4096"), "the bound is in the message: {e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -10,6 +10,14 @@ pub enum AreaGraphError {
     /// A configuration value is out of range or inconsistent with another.
     #[error("invalid area-graph configuration: {0}")]
     Config(String),
+    /// One field of the configuration is out of its range or inconsistent with another.
+    #[error("invalid area-graph configuration: {field}: {message}")]
+    InvalidField {
+        /// The field, as spelled in the configuration file (`delta_low`, `graph_frame`, …).
+        field: &'static str,
+        /// What the field must satisfy, and the value it has.
+        message: String,
+    },
     /// A configuration file could not be read or parsed.
     #[error("cannot load area-graph configuration {path}: {message}")]
     ConfigFile {

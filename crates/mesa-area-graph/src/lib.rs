@@ -16,7 +16,7 @@ mod export;
 mod graph;
 pub mod kmeans;
 
-pub use config::AreaGraphConfig;
+pub use config::{AreaGraphConfig, MAX_GRAPH_FRAME_SIDE, MAX_KMEANS_ITERATIONS, MAX_KMEANS_K};
 pub use error::AreaGraphError;
 pub use export::{level_colour, AreaGraphJson, EdgeJson, NodeJson};
 pub use graph::{delta, AreaGraph, AreaNode, ChildScope, NodeLevel, Origin, Relation};

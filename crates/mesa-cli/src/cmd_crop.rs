@@ -37,13 +37,13 @@ pub struct CropArgs {
     /// Output folder (crops + manifest.json).
     #[arg(long)]
     pub out_dir: PathBuf,
-    /// Crop size `WxH` (the point matcher's input size).
-    #[arg(long, default_value = "640x640")]
-    pub crop_size: String,
+    /// Crop size `WxH` (the point matcher's input size); each side in 1..=8192.
+    #[arg(long, default_value = "640x640", value_parser = parse_crop_size)]
+    pub crop_size: Size,
     /// `arpm` (matcher aspect, the paper's) or `oar` (original aspect).
     #[arg(long, default_value = "arpm")]
     pub mode: String,
-    /// Spread ratio about the box centre.
+    /// Spread ratio about the box centre, in (0, 10].
     #[arg(long, default_value_t = 1.2, allow_negative_numbers = true)]
     pub spread: f32,
 }
@@ -59,8 +59,10 @@ pub struct LiftArgs {
     /// Output JSON `{"correspondences": [[x0, y0, x1, y1, score], …]}` in image frames.
     #[arg(long)]
     pub out: PathBuf,
-    /// Grid-NMS cell (image-0 pixels) removing duplicates of overlapping crops; 0 = off.
-    #[arg(long, default_value_t = 2.0)]
+    /// Grid-NMS cell (image-0 pixels) removing duplicates of overlapping crops: 0 = off, else
+    /// in [0.01, 1000].
+    #[arg(long, default_value_t = 2.0, allow_negative_numbers = true,
+          value_parser = parse_nms_cell)]
     pub nms_cell: f32,
 }
 
@@ -115,22 +117,81 @@ pub struct Manifest {
     pub areas: Vec<ManifestArea>,
 }
 
-fn parse_size(s: &str) -> anyhow::Result<Size> {
+/// Largest accepted width or height of `--crop-size` (a crop of 8192 × 8192 RGB is 200 MB).
+pub const MAX_CROP_SIDE: u32 = 8192;
+/// Smallest non-zero `--nms-cell` (pixels).
+pub const MIN_NMS_CELL: f32 = 0.01;
+/// Largest `--nms-cell` (pixels).
+pub const MAX_NMS_CELL: f32 = 1000.0;
+/// Largest `--spread`.
+pub const MAX_SPREAD: f32 = 10.0;
+
+// Value parsers shared by the commands (clap reports their errors with exit code 2).
+
+/// A finite number in `[lo, hi]`.
+#[cfg_attr(not(feature = "torch"), allow(dead_code))]
+pub(crate) fn finite_in(s: &str, lo: f32, hi: f32) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && (lo..=hi).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("must be a finite number in [{lo}, {hi}]")),
+        Err(_) => Err(format!(
+            "not a number (expected a finite number in [{lo}, {hi}])"
+        )),
+    }
+}
+
+/// A finite number in `[0, 1]`.
+#[cfg_attr(not(feature = "torch"), allow(dead_code))]
+pub(crate) fn unit_interval(s: &str) -> Result<f32, String> {
+    finite_in(s, 0.0, 1.0)
+}
+
+/// A whole number in `lo..=hi`.
+#[cfg_attr(not(feature = "torch"), allow(dead_code))]
+pub(crate) fn count_in(s: &str, lo: usize, hi: usize) -> Result<usize, String> {
+    match s.trim().parse::<usize>() {
+        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
+        _ => Err(format!("must be a whole number in {lo}..={hi}")),
+    }
+}
+
+/// `--crop-size WxH`, each side in `1..=MAX_CROP_SIDE`.
+fn parse_crop_size(s: &str) -> Result<Size, String> {
     let (w, h) = s
         .split_once(['x', 'X'])
-        .with_context(|| format!("--crop-size {s}: expected WxH, e.g. 640x640"))?;
-    let (w, h): (u32, u32) = (
-        w.trim()
-            .parse()
-            .with_context(|| format!("--crop-size {s}: bad width"))?,
-        h.trim()
-            .parse()
-            .with_context(|| format!("--crop-size {s}: bad height"))?,
-    );
-    if w == 0 || h == 0 {
-        bail!("--crop-size {s}: width and height must be positive");
+        .ok_or_else(|| format!("expected WxH, e.g. 640x640, each side in 1..={MAX_CROP_SIDE}"))?;
+    let side = |v: &str, what: &str| match v.trim().parse::<u32>() {
+        Ok(n) if (1..=MAX_CROP_SIDE).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "{what} {v:?} must be a whole number in 1..={MAX_CROP_SIDE} (WxH)"
+        )),
+    };
+    Ok(Size::new(side(w, "width")?, side(h, "height")?))
+}
+
+/// `--nms-cell`: 0 (off) or a finite number in `[MIN_NMS_CELL, MAX_NMS_CELL]`.
+fn parse_nms_cell(s: &str) -> Result<f32, String> {
+    let bounds = format!("0 (off) or a finite number in [{MIN_NMS_CELL}, {MAX_NMS_CELL}]");
+    match s.trim().parse::<f32>() {
+        Ok(v) if v == 0.0 || (v.is_finite() && (MIN_NMS_CELL..=MAX_NMS_CELL).contains(&v)) => Ok(v),
+        Ok(_) => Err(format!("must be {bounds}")),
+        Err(_) => Err(format!("not a number (expected {bounds})")),
     }
-    Ok(Size::new(w, h))
+}
+
+/// `dir` is usable as an output folder: a folder, or absent (not created here).
+pub(crate) fn check_out_dir(dir: &Path, flag: &str) -> anyhow::Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!("{flag} {}: the path is a file, not a folder", dir.display());
+    }
+    Ok(())
+}
+
+/// `path` made absolute (canonicalised when it exists), for paths recorded in output files.
+pub(crate) fn absolute(path: &Path) -> PathBuf {
+    std::fs::canonicalize(path)
+        .or_else(|_| std::path::absolute(path))
+        .unwrap_or_else(|_| path.to_path_buf())
 }
 
 fn parse_box(v: &Value, what: &str) -> anyhow::Result<BoxF> {
@@ -162,9 +223,13 @@ fn load_image(
             let p = recorded["path"].as_str().with_context(|| {
                 format!("the matches file records no {which}.path; pass --{which}")
             })?;
+            // Relative paths are relative to the matches file's folder (`mesa match` records
+            // absolute paths; files of older versions recorded them as given, relative to the
+            // folder `mesa match` ran in: that is tried when the first does not exist).
             let p = PathBuf::from(p);
-            if p.is_relative() && !p.exists() {
-                base.join(p)
+            let in_base = base.join(&p);
+            if p.is_relative() && (in_base.exists() || !p.exists()) {
+                in_base
             } else {
                 p
             }
@@ -186,6 +251,24 @@ fn load_image(
 
 /// Runs `mesa crop`.
 pub fn run_crop(args: CropArgs) -> anyhow::Result<()> {
+    // Every argument is checked before any work.
+    let crop = CropConfig {
+        mode: match args.mode.as_str() {
+            "arpm" => CropMode::Arpm,
+            "oar" => CropMode::Oar,
+            m => bail!("--mode {m}: expected arpm or oar"),
+        },
+        spread: if args.spread.is_finite() && args.spread > 0.0 && args.spread <= MAX_SPREAD {
+            args.spread
+        } else {
+            bail!(
+                "--spread {}: must be a positive number, at most {MAX_SPREAD}",
+                args.spread
+            )
+        },
+        crop_size: args.crop_size,
+    };
+    check_out_dir(&args.out_dir, "--out-dir")?;
     let text = std::fs::read_to_string(&args.matches)
         .with_context(|| format!("cannot read {}", args.matches.display()))?;
     let v: Value = serde_json::from_str(&text)
@@ -196,24 +279,12 @@ pub fn run_crop(args: CropArgs) -> anyhow::Result<()> {
             args.matches.display()
         )
     })?;
-    let base = args.matches.parent().unwrap_or(Path::new("."));
+    let matches_file = absolute(&args.matches);
+    let base = matches_file.parent().unwrap_or(Path::new("."));
     let (path0, img0) = load_image(args.image0.as_deref(), &v["image0"], base, "image0")?;
     let (path1, img1) = load_image(args.image1.as_deref(), &v["image1"], base, "image1")?;
-    let crop = CropConfig {
-        mode: match args.mode.as_str() {
-            "arpm" => CropMode::Arpm,
-            "oar" => CropMode::Oar,
-            m => bail!("--mode {m}: expected arpm or oar"),
-        },
-        spread: if args.spread.is_finite() && args.spread > 0.0 {
-            args.spread
-        } else {
-            bail!("--spread {}: must be a positive number", args.spread)
-        },
-        crop_size: parse_size(&args.crop_size)?,
-    };
     std::fs::create_dir_all(&args.out_dir)
-        .with_context(|| format!("creating {}", args.out_dir.display()))?;
+        .with_context(|| format!("--out-dir: creating {}", args.out_dir.display()))?;
     let mut areas = Vec::with_capacity(matches.len());
     for (index, m) in matches.iter().enumerate() {
         let what = |k: &str| format!("{}: match {index} {k}", args.matches.display());
@@ -247,12 +318,12 @@ pub fn run_crop(args: CropArgs) -> anyhow::Result<()> {
     let manifest = Manifest {
         format: MANIFEST_FORMAT.into(),
         image0: ManifestImage {
-            path: path0.display().to_string(),
+            path: absolute(&path0).display().to_string(),
             width: img0.width(),
             height: img0.height(),
         },
         image1: ManifestImage {
-            path: path1.display().to_string(),
+            path: absolute(&path1).display().to_string(),
             width: img1.width(),
             height: img1.height(),
         },
@@ -293,20 +364,20 @@ pub fn parse_crop_matches(path: &Path, text: &str) -> anyhow::Result<Vec<(usize,
                 )
             })?;
             for (r, row) in rows.iter().enumerate() {
-                let vals: Vec<f32> = row
-                    .as_array()
-                    .map(|c| {
-                        c.iter()
-                            .filter_map(|x| x.as_f64().map(|x| x as f32))
-                            .collect()
+                let at = || format!("{}: areas[{k}].correspondences[{r}]", path.display());
+                let cells = row.as_array().with_context(|| {
+                    format!("{}: expected a list [x0, y0, x1, y1(, score)]", at())
+                })?;
+                let vals = cells
+                    .iter()
+                    .enumerate()
+                    .map(|(i, x)| {
+                        x.as_f64()
+                            .map(|x| x as f32)
+                            .with_context(|| format!("{}[{i}]: {x} is not a number", at()))
                     })
-                    .unwrap_or_default();
-                out.push((
-                    index,
-                    correspondence(&vals).with_context(|| {
-                        format!("{}: areas[{k}].correspondences[{r}]", path.display())
-                    })?,
-                ));
+                    .collect::<anyhow::Result<Vec<f32>>>()?;
+                out.push((index, correspondence(&vals).with_context(at)?));
             }
         }
     } else {

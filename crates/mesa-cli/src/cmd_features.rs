@@ -13,14 +13,23 @@ use serde::Serialize;
 pub struct Args {
     /// Input image (PNG or JPEG).
     pub image: PathBuf,
-    /// Number of keypoints to keep (best scores first).
-    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K)]
+    /// Number of keypoints to keep (best scores first), in 1..=16384.
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K, value_parser = parse_top_k)]
     pub top_k: usize,
     /// Output JSON: {"keypoints": [[x, y, score], …], "descriptors": [[64 floats], …], "width", "height"}.
     #[arg(long)]
     pub out: PathBuf,
     #[command(flatten)]
     pub net: NetArgs,
+}
+
+/// Largest `--top-k` of the keypoint commands (LighterGlue's attention and the mutual-NN
+/// similarity matrix grow with its square).
+pub(crate) const MAX_TOP_K: usize = 16384;
+
+/// `--top-k`: keypoints per image, in `1..=MAX_TOP_K`.
+pub(crate) fn parse_top_k(s: &str) -> Result<usize, String> {
+    crate::cmd_crop::count_in(s, 1, MAX_TOP_K)
 }
 
 /// Options shared by the XFeat commands.
@@ -30,8 +39,8 @@ pub struct NetArgs {
     /// <project>/weights/xfeat.safetensors (made by `cargo xtask setup`).
     #[arg(long)]
     pub weights: Option<PathBuf>,
-    /// CPU threads for libtorch (default: all cores).
-    #[arg(long)]
+    /// CPU threads for libtorch (default: all cores), in 1..=1024.
+    #[arg(long, value_parser = |s: &str| crate::cmd_crop::count_in(s, 1, 1024))]
     pub threads: Option<usize>,
     /// Run on the GPU when one is available.
     #[arg(long)]

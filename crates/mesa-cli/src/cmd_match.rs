@@ -37,6 +37,10 @@ pub enum SimilarityKind {
     /// `learned` and `lighterglue` together: the larger calibrated score of the two (precise
     /// patch evidence on small viewpoint changes, LighterGlue evidence on wide ones).
     Combined,
+    /// `learned` (both directions); on a pair where it finds no area match (a wide baseline,
+    /// where patch matches vanish) the pair is matched again with `combined` and the
+    /// `consistent` direction rule.
+    Auto,
 }
 
 /// `--directions` values.
@@ -102,7 +106,9 @@ pub struct MatchOptions {
     /// Matcher preset: indoor, outdoor or driving.
     #[arg(long, default_value = "indoor")]
     pub preset: String,
-    /// Full pipeline configuration (JSON: {"graph": …, "matcher": …}); overrides --preset.
+    /// Full pipeline configuration (JSON: {"graph": …, "matcher": …}, both sections required;
+    /// validated whole at load: unknown keys and values out of range are refused;
+    /// graph.graph_frame at most 4096x4096); overrides --preset.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Refinement: global energy (paper) or E_self only (ablation).
@@ -130,16 +136,19 @@ pub struct MatchOptions {
     pub features: Option<Features>,
     /// Learned similarity, shared-map features: pairs whose calibrated coverage is below this
     /// skip the head and score 0 (a cheap cascade; 0 = only pairs with no patch match at all
-    /// skip it).
-    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_GATE_MIN_COVERAGE)]
+    /// skip it). In [0, 1].
+    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_GATE_MIN_COVERAGE,
+          allow_negative_numbers = true,
+          value_parser = parse_gate_coverage)]
     pub gate_coverage: f32,
     /// Learned similarity, shared-map features: per matcher query, the head re-scores only each
     /// area's this many best coverage candidates; the others keep their coverage score
-    /// (0 = the head scores every pair through the gate).
-    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_HEAD_TOP_K)]
+    /// (0 = the head scores every pair through the gate). In 0..=65536.
+    #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_HEAD_TOP_K,
+          value_parser = |s: &str| crate::cmd_crop::count_in(s, 0, 65536))]
     pub head_top_k: usize,
     /// `--similarity lighterglue`: XFeat keypoints per graph-frame image for the LighterGlue
-    /// pass.
+    /// pass, in 1..=16384.
     #[arg(long, default_value_t = DEFAULT_EVIDENCE_TOP_K,
           value_parser = clap::value_parser!(u32).range(1..=16384))]
     pub evidence_top_k: u32,
@@ -147,9 +156,17 @@ pub struct MatchOptions {
     /// counting it once.
     #[arg(long)]
     pub evidence_weighted: bool,
-    /// `--similarity lighterglue`: pseudo-count κ of the match share (match-weight units).
-    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_MATCH_SHARE_KAPPA)]
+    /// `--similarity lighterglue`: pseudo-count κ of the match share (match-weight units), in
+    /// [0, 1000000].
+    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_MATCH_SHARE_KAPPA,
+          allow_negative_numbers = true,
+          value_parser = |s: &str| crate::cmd_crop::finite_in(s, 0.0, 1e6))]
     pub kappa: f32,
+    /// `--similarity lighterglue`/`combined`: exponent γ of the box-agreement factor (how well
+    /// each box, mapped by the similarity transform of the matches that link the two, covers
+    /// the other box; 0 = the match share alone).
+    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_BOX_CONSISTENCY)]
+    pub box_consistency: f32,
     /// Segmenter for images without masks.
     #[command(flatten)]
     pub segmentation: SegmenterOptions,
@@ -159,8 +176,8 @@ pub struct MatchOptions {
     /// Also match points inside the matched areas (A2PM with XFeat) and write `correspondences`.
     #[arg(long)]
     pub points: bool,
-    /// Keypoints per crop for --points.
-    #[arg(long, default_value_t = 2048)]
+    /// Keypoints per crop for --points, in 1..=16384.
+    #[arg(long, default_value_t = 2048, value_parser = crate::cmd_features::parse_top_k)]
     pub top_k: usize,
     /// With --points: the point matcher inside the crops: `xfeat-lighterglue` (XFeat keypoints
     /// matched by LighterGlue), `xfeat` (XFeat mutual nearest neighbours) or `torchscript:PATH`
@@ -168,13 +185,21 @@ pub struct MatchOptions {
     #[arg(long, default_value = "xfeat-lighterglue")]
     pub matcher: String,
     /// With --points: also match the whole images when the matched areas cover less than this
-    /// share of either image (global match collection, design §8; 0 = never).
-    #[arg(long, default_value_t = mesa::GLOBAL_COLLECT_BELOW)]
+    /// share of either image (global match collection, design §8; 0 = never). In [0, 1].
+    #[arg(long, default_value_t = mesa::GLOBAL_COLLECT_BELOW,
+          allow_negative_numbers = true,
+          value_parser = crate::cmd_crop::unit_interval)]
     pub global_collect: f32,
     /// With --points: drop the matches of areas that disagree with the fundamental matrix fitted
     /// to all areas' matches (geometric area filter, design §8).
     #[arg(long)]
     pub geo_filter: bool,
+}
+
+/// `--gate-coverage`: a finite number in [0, 1].
+fn parse_gate_coverage(s: &str) -> Result<f32, String> {
+    crate::cmd_crop::unit_interval(s)
+        .map_err(|_| format!("--gate-coverage {s}: must lie in [0, 1]"))
 }
 
 /// Arguments of `mesa match`.
@@ -193,7 +218,7 @@ pub struct Args {
     /// Matcher options.
     #[command(flatten)]
     pub options: MatchOptions,
-    /// Output JSON.
+    /// Output JSON (its folder is created; checked before any work, written atomically).
     #[arg(long)]
     pub out: PathBuf,
     /// Side-by-side PNG of the matches.
@@ -256,6 +281,7 @@ fn default_similarity(card: &ModelCard) -> SimilarityKind {
         "descriptor" => SimilarityKind::Descriptor,
         "lighterglue" => SimilarityKind::Lighterglue,
         "combined" => SimilarityKind::Combined,
+        "auto" => SimilarityKind::Auto,
         _ => SimilarityKind::Coverage,
     }
 }
@@ -325,6 +351,11 @@ pub fn similarity_factory(
     graph_frame: Size,
     options: &MatchOptions,
 ) -> anyhow::Result<SimilarityFactory> {
+    // `auto` scores with `learned` first (its fallback matcher is built by `Pipeline::new`).
+    let kind = match kind {
+        SimilarityKind::Auto => SimilarityKind::Learned,
+        k => k,
+    };
     let (gate_coverage, head_top_k) = (options.gate_coverage, options.head_top_k);
     if !(0.0..=1.0).contains(&gate_coverage) {
         anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
@@ -351,7 +382,8 @@ pub fn similarity_factory(
     };
     Ok(match kind {
         SimilarityKind::Lighterglue => lighterglue_factory(card, dev, graph_frame, options)?,
-        SimilarityKind::Combined => {
+        // (`Auto` was mapped to `Learned` above; the arm only keeps the match exhaustive.)
+        SimilarityKind::Auto | SimilarityKind::Combined => {
             let learned = similarity_factory(
                 SimilarityKind::Learned,
                 model_dir,
@@ -423,10 +455,15 @@ fn lighterglue_factory(
     let config = MatchShareConfig {
         kappa: options.kappa,
         calibration: card.matcher_calibration_for("lighterglue"),
+        box_consistency: options.box_consistency,
     };
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("--kappa {}: {e}", options.kappa))?;
+    config.validate().map_err(|e| {
+        anyhow::anyhow!(
+            "--kappa {} / --box-consistency {}: {e}",
+            options.kappa,
+            options.box_consistency
+        )
+    })?;
     let mut matcher = mesa_lightglue::XFeatLighterGlue::load(None, None, dev)?;
     matcher.top_k = options.evidence_top_k as usize;
     matcher.warm_up(graph_frame)?;
@@ -452,23 +489,21 @@ fn lighterglue_factory(
                 })
                 .collect(),
         )
-        .map_err(|e| backend(e.to_string()))?;
+        .map_err(|e| backend(e.to_string()))?
+        .with_frames(i0.size(), i1.size());
         let s = MatchShareSimilarity::new(evidence, config, "lighterglue")
             .map_err(|e| backend(e.to_string()))?;
         Ok(Box::new(s) as Box<dyn AreaSimilarity>)
     }))
 }
 
-/// The pipeline configuration from the arguments.
+/// The pipeline configuration from the arguments, validated as a whole (a `--config` file:
+/// unknown keys, wrong types and values out of range are refused naming the file and the field).
 fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
     let mut config = match &args.config {
-        Some(p) => {
-            let text =
-                std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?;
-            serde_json::from_str(&text)
-                .with_context(|| format!("{}: not a pipeline configuration", p.display()))?
-        }
-        None => AreaMatcherConfig::preset(&args.preset)?,
+        Some(p) => AreaMatcherConfig::load(p).context("--config")?,
+        None => AreaMatcherConfig::preset(&args.preset)
+            .with_context(|| format!("--preset {}", args.preset))?,
     };
     let m = &mut config.matcher;
     m.refine_self |= args.refine == Refine::SelfOnly;
@@ -480,6 +515,10 @@ fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
     if let Some(d) = args.directions {
         m.directions = d.into();
     }
+    config.validate().map_err(|e| match &args.config {
+        Some(p) => anyhow::Error::new(e).context(format!("--config {}", p.display())),
+        None => anyhow::Error::new(e),
+    })?;
     Ok(config)
 }
 
@@ -487,6 +526,9 @@ fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
 /// loaded once and reused for every pair.
 pub struct Pipeline {
     matcher: AreaMatcher,
+    /// `--similarity auto`: the `combined` + `consistent` matcher for pairs the first finds
+    /// nothing on.
+    fallback: Option<AreaMatcher>,
     frame: Size,
     kind: SimilarityKind,
     points: Option<Box<dyn PointMatcher>>,
@@ -532,6 +574,24 @@ impl Pipeline {
             None => card.best_feature_mode,
         };
         let factory = similarity_factory(kind, &model_dir, &card, dev, mode, frame, options)?;
+        let fallback = if kind == SimilarityKind::Auto {
+            let mut wide = config.clone();
+            if options.directions.is_none() && !options.union {
+                wide.matcher.directions = DirectionRule::Consistent;
+            }
+            let combined = similarity_factory(
+                SimilarityKind::Combined,
+                &model_dir,
+                &card,
+                dev,
+                mode,
+                frame,
+                options,
+            )?;
+            Some(AreaMatcher::new(wide, combined)?)
+        } else {
+            None
+        };
         let matcher = AreaMatcher::new(config, factory)?;
         let points = if options.points {
             Some(point_matcher(&options.matcher, options.top_k, dev)?)
@@ -540,6 +600,7 @@ impl Pipeline {
         };
         Ok(Self {
             matcher,
+            fallback,
             frame,
             kind,
             points,
@@ -562,28 +623,44 @@ impl Pipeline {
     ) -> anyhow::Result<PairOutput> {
         let image0 = viz::load_rgb(image0_path)?;
         let image1 = viz::load_rgb(image1_path)?;
-        let mut result: PairAreaMatches = match masks {
-            Some((m0, m1)) => {
-                let masks0 = load_masks(m0, &image0, self.frame)?;
-                let masks1 = load_masks(m1, &image1, self.frame)?;
-                self.matcher
-                    .match_areas(&image0, &image1, &masks0, &masks1)?
-            }
-            None => {
-                let t = std::time::Instant::now();
-                let masks0 = self.cached_masks(image0_path, &image0)?;
-                let masks1 = self.cached_masks(image1_path, &image1)?;
-                let ms = t.elapsed().as_secs_f64() * 1e3;
-                let mut r = self
-                    .matcher
-                    .match_areas(&image0, &image1, &masks0, &masks1)?;
-                r.stats.timings_ms.insert("segmentation".into(), ms);
-                if let Some(total) = r.stats.timings_ms.get_mut("total") {
-                    *total += ms;
-                }
-                r
-            }
+        let t = std::time::Instant::now();
+        let (masks0, masks1, segmented) = match masks {
+            Some((m0, m1)) => (
+                load_masks(m0, &image0, self.frame)?,
+                load_masks(m1, &image1, self.frame)?,
+                false,
+            ),
+            None => (
+                self.cached_masks(image0_path, &image0)?,
+                self.cached_masks(image1_path, &image1)?,
+                true,
+            ),
         };
+        let masks_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut result: PairAreaMatches = self
+            .matcher
+            .match_areas(&image0, &image1, &masks0, &masks1)?;
+        let mut used_fallback = false;
+        if let Some(wide) = self.fallback.as_ref().filter(|_| result.matches.is_empty()) {
+            let _span = tracing::info_span!("auto_fallback").entered();
+            let first_ms = result.stats.timings_ms.get("total").copied().unwrap_or(0.0);
+            let mut r = wide.match_areas(&image0, &image1, &masks0, &masks1)?;
+            r.stats.timings_ms.insert("first_attempt".into(), first_ms);
+            if let Some(total) = r.stats.timings_ms.get_mut("total") {
+                *total += first_ms;
+            }
+            result = r;
+            used_fallback = true;
+        }
+        if segmented {
+            result
+                .stats
+                .timings_ms
+                .insert("segmentation".into(), masks_ms);
+            if let Some(total) = result.stats.timings_ms.get_mut("total") {
+                *total += masks_ms;
+            }
+        }
         let mut points_info = None;
         let correspondences = match self.points.as_mut() {
             Some(point_matcher) => {
@@ -626,16 +703,20 @@ impl Pipeline {
         };
         let out = Output {
             image0: ImageInfo {
-                path: image0_path.display().to_string(),
+                path: crate::cmd_crop::absolute(image0_path).display().to_string(),
                 width: image0.width(),
                 height: image0.height(),
             },
             image1: ImageInfo {
-                path: image1_path.display().to_string(),
+                path: crate::cmd_crop::absolute(image1_path).display().to_string(),
                 width: image1.width(),
                 height: image1.height(),
             },
-            similarity: self.similarity_name(),
+            similarity: match (self.kind, used_fallback) {
+                (SimilarityKind::Auto, true) => "auto:combined",
+                (SimilarityKind::Auto, false) => "auto:learned",
+                _ => self.similarity_name(),
+            },
             matches: &result.matches,
             stats: &result.stats,
             correspondences,
@@ -658,6 +739,7 @@ impl Pipeline {
             SimilarityKind::Descriptor => "descriptor",
             SimilarityKind::Lighterglue => "lighterglue",
             SimilarityKind::Combined => "combined",
+            SimilarityKind::Auto => "auto",
         }
     }
 
@@ -711,16 +793,116 @@ impl Pipeline {
     }
 }
 
+/// An output file reserved before the work: its folder exists and a temporary file next to it
+/// is open for writing; [`AtomicOut::commit`] writes it and renames it over the target. Dropped
+/// uncommitted, it removes the temporary file.
+pub struct AtomicOut {
+    target: PathBuf,
+    tmp: PathBuf,
+    file: Option<std::fs::File>,
+}
+
+impl AtomicOut {
+    /// Reserves `target` (`flag` names the option in errors): refuses a folder, creates the
+    /// parent folder, opens `<stem>.tmp<pid>.<ext>` next to it.
+    pub fn reserve(target: &Path, flag: &str) -> anyhow::Result<Self> {
+        if target.is_dir() {
+            anyhow::bail!(
+                "{flag} {}: the path is a folder, not a file",
+                target.display()
+            );
+        }
+        let name = target
+            .file_name()
+            .with_context(|| format!("{flag} {}: not a file name", target.display()))?;
+        if let Some(parent) = target.parent().filter(|p| !p.as_os_str().is_empty()) {
+            if parent.exists() && !parent.is_dir() {
+                anyhow::bail!(
+                    "{flag} {}: {} is a file, not a folder",
+                    target.display(),
+                    parent.display()
+                );
+            }
+            std::fs::create_dir_all(parent).with_context(|| {
+                format!("{flag} {}: creating {}", target.display(), parent.display())
+            })?;
+        }
+        // `name.tmp<pid>.ext`: the extension stays last (image writers choose the format by it).
+        let mut tmp_name = Path::new(name).file_stem().unwrap_or(name).to_os_string();
+        tmp_name.push(format!(".tmp{}", std::process::id()));
+        if let Some(ext) = Path::new(name).extension() {
+            tmp_name.push(".");
+            tmp_name.push(ext);
+        }
+        let tmp = target.with_file_name(tmp_name);
+        let file = std::fs::File::create(&tmp).with_context(|| {
+            format!(
+                "{flag} {}: cannot write next to it ({})",
+                target.display(),
+                tmp.display()
+            )
+        })?;
+        Ok(Self {
+            target: target.to_path_buf(),
+            tmp,
+            file: Some(file),
+        })
+    }
+
+    /// Writes `contents` to the temporary file and renames it to the target.
+    pub fn commit(self, contents: &[u8]) -> anyhow::Result<()> {
+        self.commit_with(|tmp| {
+            std::fs::write(tmp, contents).with_context(|| format!("writing {}", tmp.display()))
+        })
+    }
+
+    /// Lets `write` write the temporary file (by its path), then renames it to the target.
+    pub fn commit_with(
+        mut self,
+        write: impl FnOnce(&Path) -> anyhow::Result<()>,
+    ) -> anyhow::Result<()> {
+        drop(self.file.take());
+        let written = write(&self.tmp);
+        if written.is_err() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        written?;
+        std::fs::rename(&self.tmp, &self.target).map_err(|e| {
+            let _ = std::fs::remove_file(&self.tmp);
+            anyhow::anyhow!(
+                "renaming {} to {}: {e}",
+                self.tmp.display(),
+                self.target.display()
+            )
+        })
+    }
+}
+
+impl Drop for AtomicOut {
+    fn drop(&mut self) {
+        // Still holding the file: never committed (an error on the way); leave no temporary.
+        if self.file.is_some() {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// Runs `mesa match`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // The outputs are checked before any work (model loading, matching).
+    let out_file = AtomicOut::reserve(&args.out, "--out")?;
+    let viz_file = args
+        .viz
+        .as_deref()
+        .map(|p| AtomicOut::reserve(p, "--viz"))
+        .transpose()?;
     let mut pipeline = Pipeline::new(&args.options)?;
     let masks = match (&args.masks0, &args.masks1) {
         (Some(m0), Some(m1)) => Some((m0.as_path(), m1.as_path())),
         _ => None,
     };
     let out = pipeline.run_pair(&args.image0, &args.image1, masks)?;
-    std::fs::write(&args.out, &out.json)
-        .with_context(|| format!("writing {}", args.out.display()))?;
+    out_file.commit(out.json.as_bytes())?;
     let r = &out.result;
     println!(
         "{} matches ({} similarity; nodes {}/{}, {} similarities computed, {} pruned) -> {}",
@@ -732,9 +914,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         r.stats.pruned,
         args.out.display()
     );
-    if let Some(p) = &args.viz {
+    if let (Some(p), Some(viz_file)) = (&args.viz, viz_file) {
         let canvas = crate::viz_match::side_by_side(&out.images.0, &out.images.1, &r.matches);
-        crate::viz_match::save_png(p, &canvas)?;
+        viz_file.commit_with(|tmp| crate::viz_match::save_png(tmp, &canvas))?;
         println!("viz: {}", p.display());
     }
     Ok(())

@@ -14,16 +14,18 @@ pub struct Args {
     pub image0: PathBuf,
     /// Second image.
     pub image1: PathBuf,
-    /// Keypoints per image.
-    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K)]
+    /// Keypoints per image, in 1..=16384.
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_TOP_K,
+          value_parser = crate::cmd_features::parse_top_k)]
     pub top_k: usize,
     /// How keypoints are matched: `lighterglue` (XFeat's LighterGlue) or `mnn` (mutual nearest
     /// neighbours, the package's `match_xfeat`).
     #[arg(long, value_enum, default_value = "lighterglue")]
     pub matcher: Matcher,
-    /// `--matcher mnn`: cosine threshold of the mutual-nearest-neighbour test (≤ 0: off, the package's
-    /// `match_xfeat` default).
-    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true)]
+    /// `--matcher mnn`: cosine threshold of the mutual-nearest-neighbour test, in [-1, 1] (≤ 0: off,
+    /// the package's `match_xfeat` default).
+    #[arg(long, default_value_t = mesa_xfeat::DEFAULT_MIN_COSSIM, allow_negative_numbers = true,
+          value_parser = |s: &str| crate::cmd_crop::finite_in(s, -1.0, 1.0))]
     pub min_cossim: f32,
     /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in each image's frame
     /// (pixel i covers [i, i+1), as `mesa match --points`: the package's pixel-centre keypoints

@@ -60,7 +60,8 @@ enum Command {
     /// Match the areas of two images (MESA), optionally with A2PM point matches.
     #[cfg(feature = "torch")]
     Match(Box<cmd_match::Args>),
-    /// Match many pairs (`mesa match` per line of a pairs file); resumable, sharded, parallel.
+    /// Match many pairs (`mesa match` per line of a pairs file); resumable, sharded, parallel;
+    /// `--merge DIR` joins the summaries of shards that shared DIR.
     #[cfg(feature = "torch")]
     Batch(Box<cmd_batch::Args>),
     /// XFeat keypoints and descriptors of one image.

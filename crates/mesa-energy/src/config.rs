@@ -222,6 +222,13 @@ impl MatcherConfig {
                 })
             }
         }
+        if self.source_level > 3 {
+            return Err(EnergyError::InvalidConfig {
+                field: "source_level",
+                value: self.source_level.to_string(),
+                reason: "must be in 0..=3 (the graph has levels 0 to 3)",
+            });
+        }
         let unit = "must be a finite number in [0, 1]";
         let in_unit = |v: f32| (0.0..=1.0).contains(&v);
         check(
@@ -325,6 +332,10 @@ mod tests {
         assert!(err.to_string().contains("weights.self"), "{err}");
         let err = MatcherConfig::from_json_str(r#"{"lamda": 0.1}"#).unwrap_err();
         assert!(err.to_string().contains("lamda"), "{err}");
+        let err = MatcherConfig::from_json_str(r#"{"source_level": 4}"#).unwrap_err();
+        assert!(err.to_string().contains("source_level"), "{err}");
+        let err = MatcherConfig::from_json_str(r#"{"lambda": -1}"#).unwrap_err();
+        assert!(err.to_string().contains("lambda"), "{err}");
         let err = MatcherConfig::load(Path::new("/nonexistent/x.json")).unwrap_err();
         assert!(err.to_string().contains("/nonexistent/x.json"), "{err}");
     }

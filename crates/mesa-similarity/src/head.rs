@@ -6,6 +6,7 @@ use tch::nn::{self, Module};
 use tch::{Kind, Tensor};
 
 use crate::evidence::{correlation_evidence, EVIDENCE_DIM};
+use crate::SimilarityError;
 
 /// Shape of the head; stored in the model card.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -34,6 +35,65 @@ impl Default for HeadConfig {
             evidence_temperature: 0.1,
             use_evidence: true,
         }
+    }
+}
+
+/// Largest accepted [`HeadConfig::descriptor_dim`] and [`HeadConfig::d_model`].
+pub const MAX_HEAD_WIDTH: i64 = 1024;
+/// Largest accepted [`HeadConfig::n_layers`].
+pub const MAX_HEAD_LAYERS: i64 = 16;
+/// Accepted range of [`HeadConfig::evidence_temperature`] (the cosines are divided by it before
+/// a softmax: below the range they overflow, above it the evidence is flat).
+pub const EVIDENCE_TEMPERATURE_RANGE: std::ops::RangeInclusive<f64> = 1e-3..=1e3;
+
+impl HeadConfig {
+    /// Checks every field (ranges; `n_heads` divides `d_model`), naming the first bad one as
+    /// `head.<field>` ([`SimilarityError::BadParameter`]). A head built from a config that
+    /// fails this panics (division by zero, shape errors) on its first forward.
+    pub fn validate(&self) -> Result<(), SimilarityError> {
+        let bad = |name: &'static str, message: String| {
+            Err(SimilarityError::BadParameter { name, message })
+        };
+        if !(1..=MAX_HEAD_WIDTH).contains(&self.descriptor_dim) {
+            return bad(
+                "head.descriptor_dim",
+                format!("{}: must be in 1..={MAX_HEAD_WIDTH}", self.descriptor_dim),
+            );
+        }
+        // The position encoding needs d/2 ≥ 1.
+        if !(2..=MAX_HEAD_WIDTH).contains(&self.d_model) {
+            return bad(
+                "head.d_model",
+                format!("{}: must be in 2..={MAX_HEAD_WIDTH}", self.d_model),
+            );
+        }
+        if !(1..=self.d_model).contains(&self.n_heads) || self.d_model % self.n_heads != 0 {
+            return bad(
+                "head.n_heads",
+                format!(
+                    "{}: must be at least 1 and divide head.d_model ({})",
+                    self.n_heads, self.d_model
+                ),
+            );
+        }
+        if !(0..=MAX_HEAD_LAYERS).contains(&self.n_layers) {
+            return bad(
+                "head.n_layers",
+                format!("{}: must be in 0..={MAX_HEAD_LAYERS}", self.n_layers),
+            );
+        }
+        let t = self.evidence_temperature;
+        if !(t.is_finite() && EVIDENCE_TEMPERATURE_RANGE.contains(&t)) {
+            return bad(
+                "head.evidence_temperature",
+                format!(
+                    "{t}: must be a finite number in [{}, {}]",
+                    EVIDENCE_TEMPERATURE_RANGE.start(),
+                    EVIDENCE_TEMPERATURE_RANGE.end()
+                ),
+            );
+        }
+        Ok(())
     }
 }
 
@@ -297,6 +357,143 @@ mod tests {
                 head.activity(&d0.narrow(0, i, 1), &d1.narrow(0, i, 1), (4, 4), (4, 4));
             let diff = (one.double_value(&[0]) - batched.double_value(&[i])).abs();
             assert!(diff < 1e-5, "{diff}");
+        }
+    }
+
+    #[test]
+    fn head_config_validation_names_the_field() {
+        HeadConfig::default().validate().unwrap();
+        let cases = [
+            (
+                HeadConfig {
+                    n_heads: 0,
+                    ..Default::default()
+                },
+                "head.n_heads",
+            ),
+            (
+                HeadConfig {
+                    n_heads: 5,
+                    ..Default::default()
+                },
+                "head.n_heads",
+            ),
+            (
+                HeadConfig {
+                    n_heads: -1,
+                    ..Default::default()
+                },
+                "head.n_heads",
+            ),
+            (
+                HeadConfig {
+                    d_model: 31,
+                    ..Default::default()
+                },
+                "head.n_heads",
+            ),
+            (
+                HeadConfig {
+                    d_model: 0,
+                    ..Default::default()
+                },
+                "head.d_model",
+            ),
+            (
+                HeadConfig {
+                    d_model: 1,
+                    n_heads: 1,
+                    ..Default::default()
+                },
+                "head.d_model",
+            ),
+            (
+                HeadConfig {
+                    d_model: 1 << 20,
+                    ..Default::default()
+                },
+                "head.d_model",
+            ),
+            (
+                HeadConfig {
+                    descriptor_dim: 0,
+                    ..Default::default()
+                },
+                "head.descriptor_dim",
+            ),
+            (
+                HeadConfig {
+                    n_layers: -1,
+                    ..Default::default()
+                },
+                "head.n_layers",
+            ),
+            (
+                HeadConfig {
+                    n_layers: 1000,
+                    ..Default::default()
+                },
+                "head.n_layers",
+            ),
+            (
+                HeadConfig {
+                    evidence_temperature: 0.0,
+                    ..Default::default()
+                },
+                "head.evidence_temperature",
+            ),
+            (
+                HeadConfig {
+                    evidence_temperature: f64::NAN,
+                    ..Default::default()
+                },
+                "head.evidence_temperature",
+            ),
+            (
+                HeadConfig {
+                    evidence_temperature: -0.1,
+                    ..Default::default()
+                },
+                "head.evidence_temperature",
+            ),
+        ];
+        for (cfg, field) in cases {
+            match cfg.validate() {
+                Err(SimilarityError::BadParameter { name, .. }) => {
+                    assert_eq!(name, field, "{cfg:?}")
+                }
+                other => panic!("{cfg:?}: expected BadParameter({field}), got {other:?}"),
+            }
+        }
+    }
+
+    /// Over a grid of small shapes, `validate` refuses exactly the shapes whose `n_heads` does
+    /// not divide `d_model` (or `d_model` < 2), and every shape it accepts runs a forward pass.
+    #[test]
+    fn validated_shapes_run_and_only_bad_divisions_are_refused() {
+        tch::manual_seed(3);
+        for d_model in 0..=12 {
+            for n_heads in 0..=6 {
+                for n_layers in 0..=1 {
+                    let cfg = HeadConfig {
+                        descriptor_dim: 8,
+                        d_model,
+                        n_heads,
+                        n_layers,
+                        ..Default::default()
+                    };
+                    let runnable = d_model >= 2 && n_heads >= 1 && d_model % n_heads == 0;
+                    assert_eq!(cfg.validate().is_ok(), runnable, "{cfg:?}");
+                    if runnable {
+                        let vs = nn::VarStore::new(Device::Cpu);
+                        let head = SimilarityHead::new(&vs.root(), cfg);
+                        let d = rand_desc(1, 4, 8);
+                        let (_, _, sim) = head.activity(&d, &d, (2, 2), (2, 2));
+                        let v = sim.double_value(&[0]);
+                        assert!(v.is_finite(), "{cfg:?}: {v}");
+                    }
+                }
+            }
         }
     }
 

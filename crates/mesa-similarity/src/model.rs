@@ -20,6 +20,52 @@ pub const CARD_FILE: &str = "card.json";
 /// Card format tag.
 pub const CARD_FORMAT: &str = "mesa-similarity-head/1";
 
+/// Backbones a card may name (`random-projection` is the test backbone).
+pub const KNOWN_BACKBONES: &[&str] = &["xfeat", "random-projection"];
+/// Backends a card may name as `best_backend` (the `mesa match --similarity` values).
+pub const KNOWN_BACKENDS: &[&str] = &[
+    "learned",
+    "coverage",
+    "descriptor",
+    "lighterglue",
+    "combined",
+    "auto",
+];
+/// Descriptor width of the XFeat backbone.
+pub const XFEAT_DESCRIPTOR_DIM: i64 = 64;
+/// Smallest `area.area_px`; every `area_px` is a multiple of it (the backbone's stride).
+pub const MIN_AREA_PX: u32 = 32;
+/// Largest `area.area_px` (a 128 × 128 patch grid).
+pub const MAX_AREA_PX: u32 = 1024;
+/// Largest `area.spread`.
+pub const MAX_SPREAD: f32 = 10.0;
+/// Largest `coverage.cover_radius` (patch steps).
+pub const MAX_COVER_RADIUS: i64 = 16;
+
+/// A calibration's parameters must be finite (`field` names the map, `key` its entry).
+fn check_calibration(
+    field: &'static str,
+    key: &str,
+    c: &Calibration,
+) -> Result<(), SimilarityError> {
+    let (a, b) = match *c {
+        Calibration::Logistic { a, b } | Calibration::AnchoredLogistic { a, b } => (a, b),
+        Calibration::Identity | Calibration::MinMax => return Ok(()),
+    };
+    if a.is_finite() && b.is_finite() {
+        return Ok(());
+    }
+    let entry = if key.is_empty() {
+        String::new()
+    } else {
+        format!("entry {key:?}: ")
+    };
+    Err(SimilarityError::BadParameter {
+        name: field,
+        message: format!("{entry}a = {a}, b = {b}: the parameters must be finite"),
+    })
+}
+
 /// The model card (JSON). Fields the runtime needs are typed; the training record and measured
 /// figures are free-form JSON.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -79,7 +125,8 @@ impl ModelCard {
             .unwrap_or(Calibration::Identity)
     }
 
-    /// Reads `dir/card.json`.
+    /// Reads `dir/card.json` and validates every field ([`ModelCard::validate`]); errors name
+    /// the card's path and the field.
     pub fn load(dir: &Path) -> Result<Self, SimilarityError> {
         let path = dir.join(CARD_FILE);
         if !path.exists() {
@@ -89,18 +136,111 @@ impl ModelCard {
             path: path.clone(),
             message: e.to_string(),
         })?;
-        let card: ModelCard =
-            serde_json::from_str(&text).map_err(|e| SimilarityError::BadFile {
-                path: path.clone(),
-                message: e.to_string(),
-            })?;
-        if card.format != CARD_FORMAT {
-            return Err(SimilarityError::BadFile {
-                path,
-                message: format!("format {:?}, expected {CARD_FORMAT:?}", card.format),
-            });
-        }
+        Self::from_json_str(&text, &path)
+    }
+
+    /// Parses and validates the text of a card; `path` is only named in the errors
+    /// ([`SimilarityError::BadFile`], whose message starts with the field at fault).
+    pub fn from_json_str(text: &str, path: &Path) -> Result<Self, SimilarityError> {
+        let card: ModelCard = serde_json::from_str(text).map_err(|e| SimilarityError::BadFile {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        card.validate().map_err(|e| SimilarityError::BadFile {
+            path: path.to_path_buf(),
+            message: match e {
+                SimilarityError::BadParameter { name, message } => {
+                    format!("field `{name}`: {message}")
+                }
+                other => other.to_string(),
+            },
+        })?;
         Ok(card)
+    }
+
+    /// Checks every field the runtime uses: the format tag, known backbone and backend names,
+    /// the head's shape ([`HeadConfig::validate`]), the area image, the coverage settings and
+    /// every calibration (finite). The error is [`SimilarityError::BadParameter`] naming the
+    /// field (`head.n_heads`, `area.area_px`, `calibration.coverage.a`, …).
+    pub fn validate(&self) -> Result<(), SimilarityError> {
+        let bad = |name: &'static str, message: String| {
+            Err(SimilarityError::BadParameter { name, message })
+        };
+        if self.format != CARD_FORMAT {
+            return bad(
+                "format",
+                format!("{:?}, expected {CARD_FORMAT:?}", self.format),
+            );
+        }
+        if !KNOWN_BACKBONES.contains(&self.backbone.as_str()) {
+            return bad(
+                "backbone",
+                format!(
+                    "unknown backbone {:?} (known: {})",
+                    self.backbone,
+                    KNOWN_BACKBONES.join(", ")
+                ),
+            );
+        }
+        if !KNOWN_BACKENDS.contains(&self.best_backend.as_str()) {
+            return bad(
+                "best_backend",
+                format!(
+                    "unknown backend {:?} (known: {})",
+                    self.best_backend,
+                    KNOWN_BACKENDS.join(", ")
+                ),
+            );
+        }
+        self.head.validate()?;
+        if self.backbone == "xfeat" && self.head.descriptor_dim != XFEAT_DESCRIPTOR_DIM {
+            return bad(
+                "head.descriptor_dim",
+                format!(
+                    "{}: the xfeat backbone gives {XFEAT_DESCRIPTOR_DIM}-dimensional descriptors",
+                    self.head.descriptor_dim
+                ),
+            );
+        }
+        let a = &self.area;
+        if !(MIN_AREA_PX..=MAX_AREA_PX).contains(&a.area_px)
+            || !a.area_px.is_multiple_of(MIN_AREA_PX)
+        {
+            return bad(
+                "area.area_px",
+                format!(
+                    "{}: must be a multiple of {MIN_AREA_PX} in {MIN_AREA_PX}..={MAX_AREA_PX}",
+                    a.area_px
+                ),
+            );
+        }
+        if !(a.spread.is_finite() && a.spread > 0.0 && a.spread <= MAX_SPREAD) {
+            return bad(
+                "area.spread",
+                format!("{}: must be a finite number in (0, {MAX_SPREAD}]", a.spread),
+            );
+        }
+        let c = &self.coverage;
+        if !(c.min_cosine.is_finite() && (-1.0..=1.0).contains(&c.min_cosine)) {
+            return bad(
+                "coverage.min_cosine",
+                format!("{}: must be a cosine, in [-1, 1]", c.min_cosine),
+            );
+        }
+        if !(0..=MAX_COVER_RADIUS).contains(&c.cover_radius) {
+            return bad(
+                "coverage.cover_radius",
+                format!("{}: must be in 0..={MAX_COVER_RADIUS}", c.cover_radius),
+            );
+        }
+        check_calibration("coverage.calibration", "", &c.calibration)?;
+        for (key, cal) in &self.calibration {
+            check_calibration("calibration", key, cal)?;
+        }
+        for (key, m) in &self.matcher_calibration {
+            check_calibration("matcher_calibration", key, &m.calibration)?;
+        }
+        Ok(())
     }
 
     /// Writes `dir/card.json` (pretty).
@@ -115,6 +255,15 @@ impl ModelCard {
             message: e.to_string(),
         })
     }
+}
+
+/// The first line of a libtorch error: its message without the C++ stack that follows it.
+fn torch_message(message: &str) -> &str {
+    let end = message
+        .find("\nException raised from")
+        .or_else(|| message.find('\n'))
+        .unwrap_or(message.len());
+    message[..end].trim_end()
 }
 
 /// A loaded (or freshly initialised) head with its card.
@@ -157,7 +306,10 @@ impl LearnedModel {
             .load(&weights)
             .map_err(|e| SimilarityError::BadFile {
                 path: weights.clone(),
-                message: e.to_string(),
+                message: format!(
+                    "{} (do the weights belong to this card.json?)",
+                    torch_message(&e.to_string())
+                ),
             })?;
         model.vs.freeze();
         Ok(model)
@@ -231,5 +383,172 @@ pub fn blank_card(backbone: &str, area: AreaImageConfig, head: HeadConfig) -> Mo
         training: serde_json::Value::Null,
         validation: serde_json::Value::Null,
         evaluation: serde_json::Value::Null,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use serde_json::{json, Value};
+
+    fn temp_dir(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("mesa-card-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    fn base_card() -> Value {
+        let mut card = blank_card("xfeat", AreaImageConfig::default(), HeadConfig::default());
+        card.calibration.insert(
+            "coverage".into(),
+            Calibration::AnchoredLogistic { a: 39.0, b: -2.1 },
+        );
+        card.matcher_calibration.insert(
+            "learned_shared_map".into(),
+            MatcherCalibration {
+                calibration: Calibration::AnchoredLogistic { a: 12.0, b: -4.6 },
+                tuned_on: "test".into(),
+            },
+        );
+        serde_json::to_value(card).unwrap()
+    }
+
+    /// Writes `base_card()` with `pointer` set to `value` as `dir/card.json`.
+    fn write_variant(dir: &Path, pointer: &str, value: Value) {
+        let mut card = base_card();
+        *card
+            .pointer_mut(pointer)
+            .unwrap_or_else(|| panic!("no {pointer} in the card")) = value;
+        std::fs::write(dir.join(CARD_FILE), card.to_string()).unwrap();
+    }
+
+    #[test]
+    fn a_valid_card_loads() {
+        let dir = temp_dir("valid");
+        std::fs::write(dir.join(CARD_FILE), base_card().to_string()).unwrap();
+        let card = ModelCard::load(&dir).unwrap();
+        assert_eq!(card.head, HeadConfig::default());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_shipped_cards_are_valid() {
+        let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
+        let Ok(entries) = std::fs::read_dir(&models) else {
+            eprintln!("SKIPPED: no {}", models.display());
+            return;
+        };
+        for e in entries.flatten() {
+            if e.path().join(CARD_FILE).is_file() {
+                ModelCard::load(&e.path()).unwrap();
+            }
+        }
+    }
+
+    /// Each bad card field → the error names the card file and the field (no panic).
+    #[test]
+    fn every_bad_field_is_refused_naming_path_and_field() {
+        let cases: Vec<(&str, Value, &str)> = vec![
+            ("/head/n_heads", json!(0), "head.n_heads"),
+            ("/head/n_heads", json!(5), "head.n_heads"),
+            ("/head/d_model", json!(31), "head.n_heads"),
+            ("/head/d_model", json!(0), "head.d_model"),
+            ("/head/n_layers", json!(-1), "head.n_layers"),
+            ("/head/descriptor_dim", json!(128), "head.descriptor_dim"),
+            (
+                "/head/evidence_temperature",
+                json!(0),
+                "head.evidence_temperature",
+            ),
+            (
+                "/head/evidence_temperature",
+                json!(-1),
+                "head.evidence_temperature",
+            ),
+            ("/area/area_px", json!(0), "area.area_px"),
+            ("/area/area_px", json!(100000), "area.area_px"),
+            ("/area/area_px", json!(100), "area.area_px"),
+            ("/area/spread", json!(-1), "area.spread"),
+            ("/area/spread", json!(0), "area.spread"),
+            ("/area/spread", json!(1e30), "area.spread"),
+            ("/coverage/min_cosine", json!(2), "coverage.min_cosine"),
+            ("/coverage/cover_radius", json!(-1), "coverage.cover_radius"),
+            (
+                "/coverage/cover_radius",
+                json!(1_000_000),
+                "coverage.cover_radius",
+            ),
+            (
+                "/coverage/calibration",
+                json!({"kind": "logistic", "a": 1e39, "b": 0}),
+                "coverage.calibration",
+            ),
+            (
+                "/calibration/coverage",
+                json!({"kind": "anchored_logistic", "a": 1, "b": -1e39}),
+                "calibration",
+            ),
+            (
+                "/matcher_calibration/learned_shared_map/calibration",
+                json!({"kind": "logistic", "a": 1e39, "b": 0}),
+                "matcher_calibration",
+            ),
+            ("/best_backend", json!("bogus"), "best_backend"),
+            ("/backbone", json!("superpoint"), "backbone"),
+            ("/format", json!("mesa-similarity-head/0"), "format"),
+        ];
+        let dir = temp_dir("bad");
+        for (pointer, value, field) in cases {
+            write_variant(&dir, pointer, value.clone());
+            let e = match ModelCard::load(&dir) {
+                Err(e) => e.to_string(),
+                Ok(_) => panic!("{pointer} = {value} accepted"),
+            };
+            assert!(
+                e.contains(&dir.join(CARD_FILE).display().to_string()),
+                "{pointer} = {value}: the path is missing from {e}"
+            );
+            assert!(
+                e.contains(&format!("`{field}`")),
+                "{pointer} = {value}: the field {field} is missing from {e}"
+            );
+            assert!(e.len() < 400, "{pointer} = {value}: message too long: {e}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_card_that_is_not_a_card_names_the_file() {
+        let dir = temp_dir("garbage");
+        std::fs::write(dir.join(CARD_FILE), "{\"format\": 3").unwrap();
+        let e = ModelCard::load(&dir).unwrap_err().to_string();
+        assert!(e.contains(CARD_FILE), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Weights of another shape than the card's: an error naming the weights file, one short
+    /// message (no C++ stack).
+    #[test]
+    fn weights_of_another_shape_are_a_short_error() {
+        let dir = temp_dir("shape");
+        let small = HeadConfig {
+            d_model: 16,
+            n_heads: 2,
+            ..Default::default()
+        };
+        let card = blank_card("random-projection", AreaImageConfig::default(), small);
+        LearnedModel::new(card.clone(), Device::Cpu)
+            .save(&dir)
+            .unwrap();
+        let mut bigger = card;
+        bigger.head.d_model = 32;
+        bigger.save(&dir).unwrap();
+        let e = LearnedModel::load(&dir, Device::Cpu)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(WEIGHTS_FILE), "{e}");
+        assert!(e.len() < 600, "{} chars: {e}", e.len());
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

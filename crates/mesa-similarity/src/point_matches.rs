@@ -17,8 +17,16 @@
 //! which the Area MRF needs (paper §3.2, unary `|x − S|`). `κ` (a pseudo-count, in units of match
 //! weight) keeps an area with one or two matches from scoring 1 on no evidence. An area no match
 //! touches scores 0, so the ABN can prune it.
+//!
+//! Matches only exist where there is texture, so the share alone cannot tell a box from a box
+//! several times larger that holds the same textured part (a checkered object with bare wall
+//! around it). The **box agreement** term measures that: the linking matches (≥ 3) fit a
+//! similarity transform `T` (scale, rotation, translation; least squares), box a mapped by `T`
+//! (clipped to image 1's frame when known) is compared with b and box b mapped by `T⁻¹` with a,
+//! and `Sim = √(σ⁰·σ¹) · (√(IoU₁ · IoU₀))^γ` with γ = `box_consistency` (default 0: off; see
+//! `docs/similarity.md` for why). Pairs with fewer than 3 linking matches keep the share alone.
 
-use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError};
+use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, Size};
 use serde::{Deserialize, Serialize};
 
 use crate::{Calibration, SimilarityError};
@@ -32,6 +40,8 @@ pub struct PointMatchEvidence {
     pub xy1: Vec<[f32; 2]>,
     /// Weight of each match (the matcher's confidence, in [0, 1]).
     pub weight: Vec<f32>,
+    /// Graph-frame sizes of image 0 and image 1 (predicted boxes are clipped to them).
+    pub frames: Option<[Size; 2]>,
 }
 
 impl PointMatchEvidence {
@@ -61,7 +71,18 @@ impl PointMatchEvidence {
                 message: format!("match {i} has a non-finite coordinate or a negative weight"),
             });
         }
-        Ok(Self { xy0, xy1, weight })
+        Ok(Self {
+            xy0,
+            xy1,
+            weight,
+            frames: None,
+        })
+    }
+
+    /// The same evidence with the two images' graph-frame sizes.
+    pub fn with_frames(mut self, frame0: Size, frame1: Size) -> Self {
+        self.frames = Some([frame0, frame1]);
+        self
     }
 
     /// Number of matches.
@@ -93,16 +114,134 @@ impl PointMatchEvidence {
         (ab, a, b)
     }
 
-    /// Raw match-share similarity `(√(σ⁰·σ¹), σ⁰, σ¹)` of an area pair with pseudo-count
-    /// `kappa`.
-    pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32) -> (f32, f32, f32) {
+    /// Raw match-share similarity `(Sim, σ⁰, σ¹)` of an area pair with pseudo-count `kappa` and
+    /// box-agreement exponent `gamma` (see the module docs; `gamma = 0`: the share alone).
+    pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32, gamma: f32) -> (f32, f32, f32) {
         let (ab, a, b) = self.masses(box0, box1);
         if ab <= 0.0 {
             return (0.0, 0.0, 0.0);
         }
         let s0 = (ab / (a + kappa)).min(1.0);
         let s1 = (ab / (b + kappa)).min(1.0);
-        ((s0 * s1).sqrt(), s0, s1)
+        let share = (s0 * s1).sqrt();
+        let agreement = if gamma > 0.0 {
+            self.box_agreement(box0, box1)
+                .map_or(1.0, |g| g.powf(gamma))
+        } else {
+            1.0
+        };
+        (share * agreement, s0, s1)
+    }
+
+    /// `√(IoU(T(box0), box1) · IoU(T⁻¹(box1), box0))` for the similarity transform `T` fitted
+    /// to the matches that link the two boxes; `None` with fewer than 3 linking matches or a
+    /// degenerate fit.
+    pub fn box_agreement(&self, box0: &BoxF, box1: &BoxF) -> Option<f32> {
+        let links: Vec<([f32; 2], [f32; 2])> = self
+            .xy0
+            .iter()
+            .zip(&self.xy1)
+            .filter(|(p0, p1)| inside(box0, p0) && inside(box1, p1))
+            .map(|(p0, p1)| (*p0, *p1))
+            .collect();
+        if links.len() < 3 {
+            return None;
+        }
+        let t = Similarity2::fit(&links)?;
+        let inv = t.inverse()?;
+        let clip = |b: BoxF, side: usize| match self.frames {
+            Some(f) => b.clamp_to(f[side]),
+            None => b,
+        };
+        let iou1 = clip(t.apply_box(box0), 1).iou(box1);
+        let iou0 = clip(inv.apply_box(box1), 0).iou(box0);
+        Some((iou0 * iou1).max(0.0).sqrt())
+    }
+}
+
+/// `x' = [a −b; b a]·x + t`: scale `√(a² + b²)`, rotation `atan2(b, a)`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Similarity2 {
+    a: f32,
+    b: f32,
+    tx: f32,
+    ty: f32,
+}
+
+impl Similarity2 {
+    /// Least-squares fit to `(from, to)` point pairs (closed form); `None` when the source
+    /// points (nearly) coincide.
+    fn fit(pairs: &[([f32; 2], [f32; 2])]) -> Option<Self> {
+        let n = pairs.len() as f64;
+        let (mut c0, mut c1) = ([0f64; 2], [0f64; 2]);
+        for (p, q) in pairs {
+            c0[0] += p[0] as f64;
+            c0[1] += p[1] as f64;
+            c1[0] += q[0] as f64;
+            c1[1] += q[1] as f64;
+        }
+        c0 = [c0[0] / n, c0[1] / n];
+        c1 = [c1[0] / n, c1[1] / n];
+        let (mut sxx, mut dot, mut cross) = (0f64, 0f64, 0f64);
+        for (p, q) in pairs {
+            let (x, y) = (p[0] as f64 - c0[0], p[1] as f64 - c0[1]);
+            let (u, v) = (q[0] as f64 - c1[0], q[1] as f64 - c1[1]);
+            sxx += x * x + y * y;
+            dot += x * u + y * v;
+            cross += x * v - y * u;
+        }
+        // Points closer than ~1 px to their centroid on average give no scale.
+        if !(sxx > n) {
+            return None;
+        }
+        let (a, b) = (dot / sxx, cross / sxx);
+        let t = Self {
+            a: a as f32,
+            b: b as f32,
+            tx: (c1[0] - (a * c0[0] - b * c0[1])) as f32,
+            ty: (c1[1] - (b * c0[0] + a * c0[1])) as f32,
+        };
+        (t.a.is_finite() && t.b.is_finite() && t.tx.is_finite() && t.ty.is_finite()).then_some(t)
+    }
+
+    fn apply(&self, p: [f32; 2]) -> [f32; 2] {
+        [
+            self.a * p[0] - self.b * p[1] + self.tx,
+            self.b * p[0] + self.a * p[1] + self.ty,
+        ]
+    }
+
+    /// The transform's inverse; `None` for a zero scale.
+    fn inverse(&self) -> Option<Self> {
+        let d = self.a * self.a + self.b * self.b;
+        if !(d > 1e-12) {
+            return None;
+        }
+        let (a, b) = (self.a / d, -self.b / d);
+        Some(Self {
+            a,
+            b,
+            tx: -(a * self.tx - b * self.ty),
+            ty: -(b * self.tx + a * self.ty),
+        })
+    }
+
+    /// The bounding box of the four mapped corners.
+    fn apply_box(&self, r: &BoxF) -> BoxF {
+        let corners = [
+            self.apply([r.x0, r.y0]),
+            self.apply([r.x1, r.y0]),
+            self.apply([r.x0, r.y1]),
+            self.apply([r.x1, r.y1]),
+        ];
+        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+        for c in corners {
+            x0 = x0.min(c[0]);
+            y0 = y0.min(c[1]);
+            x1 = x1.max(c[0]);
+            y1 = y1.max(c[1]);
+        }
+        BoxF::new(x0, y0, x1, y1)
     }
 }
 
@@ -119,7 +258,17 @@ pub struct MatchShareConfig {
     pub kappa: f32,
     /// Raw → calibrated map.
     pub calibration: Calibration,
+    /// Exponent γ of the box-agreement factor (0: off).
+    #[serde(default = "default_box_consistency")]
+    pub box_consistency: f32,
 }
+
+fn default_box_consistency() -> f32 {
+    DEFAULT_BOX_CONSISTENCY
+}
+
+/// Default [`MatchShareConfig::box_consistency`].
+pub const DEFAULT_BOX_CONSISTENCY: f32 = 0.0;
 
 /// Default [`MatchShareConfig::kappa`]: one full-confidence match.
 pub const DEFAULT_MATCH_SHARE_KAPPA: f32 = 1.0;
@@ -129,13 +278,20 @@ impl Default for MatchShareConfig {
         Self {
             kappa: DEFAULT_MATCH_SHARE_KAPPA,
             calibration: Calibration::Identity,
+            box_consistency: DEFAULT_BOX_CONSISTENCY,
         }
     }
 }
 
 impl MatchShareConfig {
-    /// Checks the values (κ finite and ≥ 0).
+    /// Checks the values (κ and γ finite and ≥ 0).
     pub fn validate(&self) -> Result<(), SimilarityError> {
+        if !(self.box_consistency.is_finite() && self.box_consistency >= 0.0) {
+            return Err(SimilarityError::BadParameter {
+                name: "box_consistency",
+                message: format!("{} is not a finite number ≥ 0", self.box_consistency),
+            });
+        }
         if !(self.kappa.is_finite() && self.kappa >= 0.0) {
             return Err(SimilarityError::BadParameter {
                 name: "kappa",
@@ -180,7 +336,12 @@ impl MatchShareSimilarity {
             .iter()
             .map(|(a, b)| {
                 self.evidence
-                    .match_share(&a.box_in_graph, &b.box_in_graph, self.config.kappa)
+                    .match_share(
+                        &a.box_in_graph,
+                        &b.box_in_graph,
+                        self.config.kappa,
+                        self.config.box_consistency,
+                    )
                     .0
             })
             .collect()
@@ -253,7 +414,7 @@ mod tests {
         let larger = BoxF::new(100.0, 50.0, 300.0, 250.0);
         let smaller = BoxF::new(100.0, 50.0, 150.0, 100.0);
         let elsewhere = BoxF::new(200.0, 150.0, 300.0, 250.0);
-        let s = |b: &BoxF| ev.match_share(&a, b, 0.0).0;
+        let s = |b: &BoxF| ev.match_share(&a, b, 0.0, 0.0).0;
         assert!((s(&same) - 1.0).abs() < 1e-6);
         // A target 4× the size that contains the counterpart: σ⁰ = 1, σ¹ = 1/4.
         assert!((s(&larger) - 0.5).abs() < 1e-6, "{}", s(&larger));
@@ -266,8 +427,8 @@ mod tests {
     fn kappa_damps_areas_with_few_matches() {
         let ev = PointMatchEvidence::new(vec![[5.0, 5.0]], vec![[5.0, 5.0]], vec![1.0]).unwrap();
         let b = BoxF::new(0.0, 0.0, 10.0, 10.0);
-        assert_eq!(ev.match_share(&b, &b, 0.0).0, 1.0);
-        let damped = ev.match_share(&b, &b, 2.0).0;
+        assert_eq!(ev.match_share(&b, &b, 0.0, 0.0).0, 1.0);
+        let damped = ev.match_share(&b, &b, 2.0, 0.0).0;
         assert!((damped - 1.0 / 3.0).abs() < 1e-6, "{damped}");
     }
 
@@ -307,5 +468,70 @@ mod tests {
         assert!(
             MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue").is_err()
         );
+    }
+
+    #[test]
+    fn similarity_fit_recovers_a_known_transform_and_its_inverse() {
+        // Scale 1.5, rotation 30°, translation (40, −20).
+        let (sc, th) = (1.5f32, 30f32.to_radians());
+        let (a, b) = (sc * th.cos(), sc * th.sin());
+        let truth = Similarity2 {
+            a,
+            b,
+            tx: 40.0,
+            ty: -20.0,
+        };
+        let pairs: Vec<_> = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [7.0, 3.0]]
+            .iter()
+            .map(|&p| (p, truth.apply(p)))
+            .collect();
+        let fit = Similarity2::fit(&pairs).unwrap();
+        for (x, y) in [(fit.a, a), (fit.b, b), (fit.tx, 40.0), (fit.ty, -20.0)] {
+            assert!((x - y).abs() < 1e-4, "{fit:?}");
+        }
+        let back = fit.inverse().unwrap().apply(fit.apply([3.0, 4.0]));
+        assert!((back[0] - 3.0).abs() < 1e-4 && (back[1] - 4.0).abs() < 1e-4);
+        // Coincident points have no scale.
+        assert!(Similarity2::fit(&[([1.0, 1.0], [2.0, 2.0]); 3]).is_none());
+    }
+
+    #[test]
+    fn box_agreement_penalises_a_box_much_larger_than_its_textured_part() {
+        // Matches only on a 5×5 textured patch at (100..200)² in image 0 → (300..400)² in 1.
+        let mut xy0 = Vec::new();
+        let mut xy1 = Vec::new();
+        for y in 0..5 {
+            for x in 0..5 {
+                let p = [110.0 + 20.0 * x as f32, 110.0 + 20.0 * y as f32];
+                xy0.push(p);
+                xy1.push([p[0] + 200.0, p[1] + 200.0]);
+            }
+        }
+        let ev = PointMatchEvidence::new(xy0, xy1, vec![1.0; 25])
+            .unwrap()
+            .with_frames(Size::new(640, 480), Size::new(640, 480));
+        let tight0 = BoxF::new(100.0, 100.0, 200.0, 200.0);
+        let tight1 = BoxF::new(300.0, 300.0, 400.0, 400.0);
+        // The patch with bare wall around it: 4× the area in image 0.
+        let loose0 = BoxF::new(50.0, 50.0, 250.0, 250.0);
+        let share = |b0: &BoxF, g: f32| ev.match_share(b0, &tight1, 0.0, g).0;
+        // Without the agreement term both score 1; with it the tight pair still does.
+        assert!((share(&tight0, 0.0) - 1.0).abs() < 1e-6);
+        assert!((share(&loose0, 0.0) - 1.0).abs() < 1e-6);
+        assert!((share(&tight0, 0.5) - 1.0).abs() < 1e-4);
+        // T(loose0) has IoU 1/4 with tight1 and T⁻¹(tight1) IoU 1/4 with loose0: √(1/4) = 0.5.
+        assert!(
+            (share(&loose0, 0.5) - 0.5).abs() < 1e-3,
+            "{}",
+            share(&loose0, 0.5)
+        );
+        // Fewer than 3 linking matches: the share alone.
+        let few = PointMatchEvidence::new(
+            vec![[110.0, 110.0], [150.0, 150.0]],
+            vec![[310.0, 310.0], [350.0, 350.0]],
+            vec![1.0; 2],
+        )
+        .unwrap();
+        assert_eq!(few.box_agreement(&loose0, &tight1), None);
     }
 }

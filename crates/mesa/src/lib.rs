@@ -10,6 +10,7 @@
 //! CLI plugs in `mesa-similarity` (XFeat on libtorch); tests plug in a ground-truth similarity.
 #![warn(missing_docs)]
 
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use mesa_area_graph::{AreaGraph, AreaGraphConfig};
@@ -51,14 +52,33 @@ pub enum MesaError {
     /// An input image is empty.
     #[error("image {0} is empty")]
     EmptyImage(usize),
+    /// A field of the pipeline configuration is out of range, unknown or of the wrong type.
+    #[error("invalid pipeline configuration: {field}: {message}")]
+    InvalidConfig {
+        /// The field, as a path in the JSON (`graph.delta_low`, `matcher.lambda`, `matchr`).
+        field: String,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A pipeline configuration file could not be read, or its contents are invalid.
+    #[error("{}: {message}", path.display())]
+    ConfigFile {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong (names the field when one is at fault).
+        message: String,
+    },
 }
 
 /// Makes the similarity for one image pair from the two **graph-frame** images.
 pub type SimilarityFactory =
     Box<dyn Fn(&RgbImage, &RgbImage) -> Result<Box<dyn AreaSimilarity>, CoreError>>;
 
-/// Configuration of [`AreaMatcher`].
-#[derive(Debug, Clone, Serialize, Deserialize, Default)]
+/// Configuration of [`AreaMatcher`]: the JSON `{"graph": {…}, "matcher": {…}}` of
+/// `mesa match --config` (both sections required; absent fields inside them take their
+/// defaults; unknown keys are refused at every level).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields)]
 pub struct AreaMatcherConfig {
     /// Area Graph parameters (its `graph_frame` is the graph frame of the whole pipeline).
     pub graph: AreaGraphConfig,
@@ -73,6 +93,122 @@ impl AreaMatcherConfig {
             graph: AreaGraphConfig::default(),
             matcher: MatcherConfig::preset(name)?,
         })
+    }
+
+    /// Checks every field of both sections (ranges, consistency), naming the first bad one as
+    /// `graph.<field>` or `matcher.<field>` ([`MesaError::InvalidConfig`]).
+    pub fn validate(&self) -> Result<(), MesaError> {
+        use mesa_area_graph::AreaGraphError;
+        self.graph.validate().map_err(|e| match e {
+            AreaGraphError::InvalidField { field, message } => MesaError::InvalidConfig {
+                field: format!("graph.{field}"),
+                message,
+            },
+            other => MesaError::InvalidConfig {
+                field: "graph".into(),
+                message: other.to_string(),
+            },
+        })?;
+        self.matcher.validate().map_err(|e| match e {
+            mesa_energy::EnergyError::InvalidConfig {
+                field,
+                value,
+                reason,
+            } => MesaError::InvalidConfig {
+                field: format!("matcher.{field}"),
+                message: format!("{value}: {reason}"),
+            },
+            other => MesaError::InvalidConfig {
+                field: "matcher".into(),
+                message: other.to_string(),
+            },
+        })?;
+        Ok(())
+    }
+
+    /// Parses and validates a JSON configuration. Unknown keys, values of the wrong type and
+    /// values out of range are [`MesaError::InvalidConfig`] naming the field.
+    pub fn from_json_str(text: &str) -> Result<Self, MesaError> {
+        let config: Self = serde_json::from_str(text).map_err(|e| parse_error(text, e))?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// Reads, parses and validates a JSON configuration file; every error names the file
+    /// ([`MesaError::ConfigFile`]) and, when one is at fault, the field.
+    pub fn load(path: &Path) -> Result<Self, MesaError> {
+        let in_file = |message: String| MesaError::ConfigFile {
+            path: path.to_path_buf(),
+            message,
+        };
+        let text = std::fs::read_to_string(path).map_err(|e| in_file(e.to_string()))?;
+        Self::from_json_str(&text).map_err(|e| in_file(e.to_string()))
+    }
+}
+
+/// A parse error of a pipeline configuration, with the field at fault when it can be found:
+/// serde's message names an unknown key but not the field of a value of the wrong type, so each
+/// field of each section is tried alone.
+fn parse_error(text: &str, e: serde_json::Error) -> MesaError {
+    let message = e.to_string();
+    let Ok(serde_json::Value::Object(top)) = serde_json::from_str::<serde_json::Value>(text) else {
+        return MesaError::InvalidConfig {
+            field: "(document)".into(),
+            message: format!(
+                "{message} (expected a JSON object {{\"graph\": {{…}}, \"matcher\": {{…}}}})"
+            ),
+        };
+    };
+    for key in top.keys() {
+        if key != "graph" && key != "matcher" {
+            return MesaError::InvalidConfig {
+                field: key.clone(),
+                message: "unknown key (expected `graph` and `matcher`)".into(),
+            };
+        }
+    }
+    for section in ["graph", "matcher"] {
+        let Some(value) = top.get(section) else {
+            return MesaError::InvalidConfig {
+                field: section.into(),
+                message: "missing section".into(),
+            };
+        };
+        let check = |v: serde_json::Value| -> Result<(), serde_json::Error> {
+            if section == "graph" {
+                serde_json::from_value::<AreaGraphConfig>(v).map(drop)
+            } else {
+                serde_json::from_value::<MatcherConfig>(v).map(drop)
+            }
+        };
+        let serde_json::Value::Object(fields) = value else {
+            return MesaError::InvalidConfig {
+                field: section.into(),
+                message: format!("expected an object, got {value}"),
+            };
+        };
+        if check(value.clone()).is_ok() {
+            continue;
+        }
+        for (key, v) in fields {
+            let one = serde_json::Value::Object([(key.clone(), v.clone())].into_iter().collect());
+            if let Err(e) = check(one) {
+                return MesaError::InvalidConfig {
+                    field: format!("{section}.{key}"),
+                    message: e.to_string(),
+                };
+            }
+        }
+        if let Err(e) = check(value.clone()) {
+            return MesaError::InvalidConfig {
+                field: section.into(),
+                message: e.to_string(),
+            };
+        }
+    }
+    MesaError::InvalidConfig {
+        field: "(document)".into(),
+        message,
     }
 }
 
@@ -117,11 +253,13 @@ pub struct AreaMatcher {
 }
 
 impl AreaMatcher {
-    /// A matcher with `config`, scoring areas with similarities made by `similarity`.
+    /// A matcher with `config` (validated: [`AreaMatcherConfig::validate`]), scoring areas with
+    /// similarities made by `similarity`.
     pub fn new(
         config: AreaMatcherConfig,
         similarity: SimilarityFactory,
     ) -> Result<Self, MesaError> {
+        config.validate()?;
         let matcher = GraphMatcher::new(config.matcher.clone())?;
         Ok(Self {
             config,
@@ -310,5 +448,109 @@ impl A2pm {
             matcher,
             &self.config,
         )?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn full(graph: &str, matcher: &str) -> String {
+        format!(r#"{{"graph": {{{graph}}}, "matcher": {{{matcher}}}}}"#)
+    }
+
+    fn field_of(text: &str) -> String {
+        match AreaMatcherConfig::from_json_str(text) {
+            Err(MesaError::InvalidConfig { field, .. }) => field,
+            other => panic!("{text}: expected InvalidConfig, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn defaults_round_trip_and_validate() {
+        let c = AreaMatcherConfig::default();
+        let text = serde_json::to_string(&c).unwrap();
+        assert_eq!(AreaMatcherConfig::from_json_str(&text).unwrap(), c);
+        let partial =
+            AreaMatcherConfig::from_json_str(&full(r#""delta_high": 0.9"#, r#""max_energy": 0.2"#))
+                .unwrap();
+        assert_eq!(partial.graph.delta_high, 0.9);
+        assert_eq!(partial.matcher.max_energy, 0.2);
+    }
+
+    #[test]
+    fn bad_values_name_section_and_field() {
+        let cases = [
+            (full("", r#""lambda": -1"#), "matcher.lambda"),
+            (full("", r#""max_energy": 2"#), "matcher.max_energy"),
+            (full(r#""min_area_size": -5"#, ""), "graph.min_area_size"),
+            (
+                full(r#""graph_frame": {"width": 0, "height": 480}"#, ""),
+                "graph.graph_frame",
+            ),
+            (
+                full(r#""graph_frame": {"width": 20000, "height": 20000}"#, ""),
+                "graph.graph_frame",
+            ),
+            (
+                full(r#""delta_low": 0.9, "delta_high": 0.5"#, ""),
+                "graph.delta_low",
+            ),
+            (full(r#""kmeans_max_k": 0"#, ""), "graph.kmeans_max_k"),
+            // Unknown keys, at the top and inside a section.
+            (
+                r#"{"graph": {}, "matcher": {}, "matchr": {}}"#.to_string(),
+                "matchr",
+            ),
+            (full("", r#""lamda": 0.1"#), "matcher.lamda"),
+            (full(r#""delta_lo": 0.1"#, ""), "graph.delta_lo"),
+            // Wrong types.
+            (full("", r#""lambda": "big""#), "matcher.lambda"),
+            (
+                full(r#""graph_frame": {"width": -5, "height": 480}"#, ""),
+                "graph.graph_frame",
+            ),
+            // Missing sections, not an object.
+            (r#"{"graph": {}}"#.to_string(), "matcher"),
+            ("[1, 2]".to_string(), "(document)"),
+        ];
+        for (text, field) in cases {
+            assert_eq!(field_of(&text), field, "{text}");
+        }
+    }
+
+    #[test]
+    fn file_errors_name_the_file_and_the_field() {
+        let dir = std::env::temp_dir().join(format!("mesa-cfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("pipeline.json");
+        std::fs::write(&p, full("", r#""lambda": -1"#)).unwrap();
+        let e = AreaMatcherConfig::load(&p).unwrap_err().to_string();
+        assert!(
+            e.contains("pipeline.json") && e.contains("matcher.lambda"),
+            "{e}"
+        );
+        let e = AreaMatcherConfig::load(&dir.join("absent.json"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("absent.json"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn matcher_refuses_a_bad_graph_config_before_any_pair() {
+        let mut config = AreaMatcherConfig::default();
+        config.graph.kmeans_max_k = 0;
+        let factory: SimilarityFactory = Box::new(|_: &RgbImage, _: &RgbImage| {
+            Err(CoreError::Backend {
+                backend: "none".into(),
+                message: "never called".into(),
+            })
+        });
+        match AreaMatcher::new(config, factory) {
+            Err(MesaError::InvalidConfig { field, .. }) => assert_eq!(field, "graph.kmeans_max_k"),
+            Err(e) => panic!("expected InvalidConfig, got {e}"),
+            Ok(_) => panic!("accepted kmeans_max_k = 0"),
+        }
     }
 }

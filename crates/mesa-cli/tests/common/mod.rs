@@ -1,0 +1,62 @@
+//! Helpers shared by the `mesa` binary's integration tests (`mod common;` in each test file).
+#![allow(dead_code)]
+
+use std::path::PathBuf;
+use std::process::Command;
+
+/// The `mesa` binary under test; `MESA_TEST_BIN=/path/to/mesa` runs the tests against another
+/// build (for example an older one, to see them fail).
+pub fn mesa() -> Command {
+    let bin = std::env::var_os("MESA_TEST_BIN")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_BIN_EXE_mesa")));
+    Command::new(bin)
+}
+
+/// A fresh, empty folder `<target tmp>/<suite>/<name>`.
+pub fn dir(suite: &str, name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(suite)
+        .join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Whether the XFeat weights are installed; says loudly when they are not (the caller skips).
+#[cfg(feature = "torch")]
+pub fn weights_present() -> bool {
+    let p = mesa_xfeat::resolve_weights_path(None);
+    if !p.exists() {
+        eprintln!(
+            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
+            p.display()
+        );
+    }
+    p.exists()
+}
+
+/// Renders synthetic pair 3 (small viewpoint change) with its exact masks into `d` as
+/// `view0.png`, `view1.png`, `masks0.json`, `masks1.json`; returns those paths in that order.
+#[cfg(feature = "torch")]
+pub fn synthetic_pair(d: &std::path::Path) -> [PathBuf; 4] {
+    let pair = mesa_synth::generate_pair(
+        3,
+        &mesa_synth::PairParams::new(mesa_synth::Viewpoint::Small),
+    )
+    .unwrap();
+    let views = pair.render(&mesa_synth::PhotoSet::default());
+    let paths = [
+        d.join("view0.png"),
+        d.join("view1.png"),
+        d.join("masks0.json"),
+        d.join("masks1.json"),
+    ];
+    for (i, v) in views.iter().enumerate() {
+        mesa_synth::io::write_rgb_png(&paths[i], &v.colour).unwrap();
+        let (mut masks, surfaces) = mesa_synth::io::view_masks(&pair.scene, v);
+        masks.entries.extend(surfaces.entries);
+        mesa_masks::write_coco_rle_json(&paths[2 + i], &masks).unwrap();
+    }
+    paths
+}
