@@ -70,6 +70,10 @@ pub struct A2pmConfig {
 /// The design's global-collection threshold: areas covering < 60 % of an image.
 pub const GLOBAL_COLLECT_BELOW: f32 = 0.6;
 
+/// Smallest crop side handed to a point matcher (XFeat's 1/8 grid needs 32 px for 4 cells);
+/// an area pair whose crop would be smaller on a side is skipped (`skipped_areas`).
+pub const MIN_CROP_SIDE_PX: u32 = 32;
+
 impl Default for A2pmConfig {
     fn default() -> Self {
         Self {
@@ -127,6 +131,9 @@ pub struct PointMatches {
     pub global: Option<Vec<Correspondence>>,
     /// Areas (indices into `per_area`) whose matches the geometric filter dropped.
     pub rejected_areas: Vec<usize>,
+    /// Area matches (indices into the input pairs) not matched because a crop would be under
+    /// [`MIN_CROP_SIDE_PX`] on a side (areas of extreme aspect ratio); the others still are.
+    pub skipped_areas: Vec<usize>,
     /// All areas' matches merged and de-duplicated, in image frames.
     pub merged: Vec<Correspondence>,
 }
@@ -146,11 +153,20 @@ pub fn match_points_in_areas(
         return Err(A2pmError::ZeroCropSize(crop_size.width, crop_size.height));
     }
     let mut per_area = Vec::with_capacity(area_pairs_in_image.len());
+    let mut skipped_areas = Vec::new();
     for (index, (box0, box1)) in area_pairs_in_image.iter().enumerate() {
         let crop0 = plan_crop(*box0, image0.size(), &config.crop)
             .ok_or_else(|| invalid(index, *box0, image0))?;
         let crop1 = plan_crop(*box1, image1.size(), &config.crop)
             .ok_or_else(|| invalid(index, *box1, image1))?;
+        if too_small(&crop0) || too_small(&crop1) {
+            tracing::info!(
+                area = index,
+                "crop under {MIN_CROP_SIDE_PX} px on a side: skipped"
+            );
+            skipped_areas.push(index);
+            continue;
+        }
         let correspondences = match_crops(image0, image1, &crop0, &crop1, matcher, index)?
             .into_iter()
             .filter(|c| {
@@ -185,7 +201,14 @@ pub fn match_points_in_areas(
             .ok_or_else(|| invalid(index, image0.size().full_box(), image0))?;
         let crop1 = plan_crop(image1.size().full_box(), image1.size(), &whole)
             .ok_or_else(|| invalid(index, image1.size().full_box(), image1))?;
-        Some(match_crops(image0, image1, &crop0, &crop1, matcher, index)?)
+        if too_small(&crop0) || too_small(&crop1) {
+            tracing::info!(
+                "whole-image crop under {MIN_CROP_SIDE_PX} px on a side: no global collection"
+            );
+            None
+        } else {
+            Some(match_crops(image0, image1, &crop0, &crop1, matcher, index)?)
+        }
     } else {
         None
     };
@@ -220,6 +243,7 @@ pub fn match_points_in_areas(
         cover,
         global,
         rejected_areas,
+        skipped_areas,
         merged,
     })
 }
@@ -255,6 +279,11 @@ fn match_crops(
 
 /// Cell size of the cover ratio that decides global collection.
 const COVER_CELL_PX: f32 = 4.0;
+
+/// Whether a crop is under [`MIN_CROP_SIDE_PX`] on a side.
+fn too_small(c: &AreaCrop) -> bool {
+    c.crop_size.width.min(c.crop_size.height) < MIN_CROP_SIDE_PX
+}
 
 fn contains(b: &BoxF, x: f32, y: f32) -> bool {
     x >= b.x0 && x < b.x1 && y >= b.y0 && y < b.y1
@@ -396,6 +425,63 @@ mod tests {
             ..A2pmConfig::default()
         };
         let out = match_points_in_areas(&img, &img, &[small], &mut CentreMatcher, &off).unwrap();
+        assert!(out.global.is_none());
+    }
+
+    /// Matches only crops of at least 32 px a side, like XFeat (errors otherwise).
+    struct NeedsSize;
+
+    impl PointMatcher for NeedsSize {
+        fn name(&self) -> &str {
+            "needs-size"
+        }
+        fn match_pair(
+            &mut self,
+            c0: &RgbImage,
+            c1: &RgbImage,
+        ) -> Result<Vec<Correspondence>, CoreError> {
+            if [c0.width(), c0.height(), c1.width(), c1.height()]
+                .iter()
+                .any(|&s| s < 32)
+            {
+                return Err(CoreError::Backend {
+                    backend: "needs-size".into(),
+                    message: "crop under 32 px".into(),
+                });
+            }
+            CentreMatcher.match_pair(c0, c1)
+        }
+    }
+
+    #[test]
+    fn areas_of_extreme_aspect_are_skipped_and_the_others_kept() {
+        // Image 0 is a 40:1 strip: no crop of it can be 32 px high once fitted to the crop size.
+        let strip = RgbImage::black(1600, 40);
+        let img = RgbImage::black(640, 480);
+        let pairs = [
+            (
+                BoxF::new(0.0, 0.0, 1600.0, 40.0),
+                BoxF::new(100.0, 100.0, 200.0, 200.0),
+            ),
+            (
+                BoxF::new(100.0, 5.0, 140.0, 35.0),
+                BoxF::new(100.0, 100.0, 200.0, 200.0),
+            ),
+        ];
+        // Aspect-preserving crops (OAR); global collection on, which for the strip is skipped too.
+        let config = A2pmConfig {
+            crop: CropConfig {
+                mode: CropMode::Oar,
+                ..CropConfig::default()
+            },
+            global_collect_below: 1.0,
+            ..A2pmConfig::default()
+        };
+        let out = match_points_in_areas(&strip, &img, &pairs, &mut NeedsSize, &config).unwrap();
+        assert_eq!(out.skipped_areas, vec![0]);
+        assert_eq!(out.per_area.len(), 1);
+        assert_eq!(out.per_area[0].area_index, 1);
+        assert_eq!(out.merged.len(), 1);
         assert!(out.global.is_none());
     }
 }

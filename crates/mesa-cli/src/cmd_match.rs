@@ -259,6 +259,9 @@ struct PointsInfo {
     area_matches: usize,
     /// Area matches whose point matches the geometric filter dropped (indices into `matches`).
     rejected_areas: Vec<usize>,
+    /// Area matches not point-matched because a crop would be under 32 px on a side (areas of
+    /// images with an extreme aspect ratio; indices into `matches`).
+    skipped_areas: Vec<usize>,
 }
 
 /// The project's shipped model folder.
@@ -690,6 +693,7 @@ impl Pipeline {
                         .map(|a| a.correspondences.len())
                         .sum(),
                     rejected_areas: points.rejected_areas.clone(),
+                    skipped_areas: points.skipped_areas.clone(),
                 });
                 Some(
                     points
