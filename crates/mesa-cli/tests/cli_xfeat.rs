@@ -3,11 +3,9 @@
 #![cfg(feature = "torch")]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn mesa() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_mesa"))
-}
+mod common;
+use common::mesa;
 
 fn tmp(name: &str) -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("cli_xfeat");
@@ -16,14 +14,7 @@ fn tmp(name: &str) -> PathBuf {
 }
 
 fn weights_or_skip() -> bool {
-    let p = mesa_xfeat::resolve_weights_path(None);
-    if !p.exists() {
-        eprintln!(
-            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
-            p.display()
-        );
-    }
-    p.exists()
+    common::weights_present()
 }
 
 fn write_png(path: &Path, img: &mesa_core::RgbImage) {
