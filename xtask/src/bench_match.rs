@@ -60,6 +60,14 @@ const CONFIGS: &[Config] = &[
         name: "coverage, per-area passes",
         args: &["--similarity", "coverage", "--features", "per-area"],
     },
+    Config {
+        name: "lighterglue (XFeat + LighterGlue pass included)",
+        args: &["--similarity", "lighterglue"],
+    },
+    Config {
+        name: "combined (learned + LighterGlue), consistent",
+        args: &["--similarity", "combined", "--directions", "consistent"],
+    },
 ];
 
 const STAGES: &[&str] = &[
