@@ -13,6 +13,7 @@ mod bench;
 mod demo;
 mod eval;
 mod eval_points;
+mod faults;
 mod maxflow;
 mod paths;
 mod setup;
@@ -48,6 +49,8 @@ enum Command {
     TrainSimilarity(train::Args),
     /// Run benchmarks that compare against external implementations.
     Bench(bench::Args),
+    /// The fault campaign: corrupt inputs, killed and resumed batches, bad cards and configs.
+    Faults(faults::Args),
 }
 
 fn main() -> ExitCode {
@@ -72,6 +75,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => bench::run(a),
         Command::TrainSimilarity(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Faults(a) => faults::run(a),
     };
     match result {
         Ok(code) => ExitCode::from(code),
