@@ -1,6 +1,7 @@
 //! `mesa match IMG0 IMG1`: area matches (design §7, §9), optionally with A2PM point matches.
 
 use std::path::{Path, PathBuf};
+use std::rc::Rc;
 use std::sync::Arc;
 
 use anyhow::Context;
@@ -354,11 +355,6 @@ pub fn similarity_factory(
     graph_frame: Size,
     options: &MatchOptions,
 ) -> anyhow::Result<SimilarityFactory> {
-    // `auto` scores with `learned` first (its fallback matcher is built by `Pipeline::new`).
-    let kind = match kind {
-        SimilarityKind::Auto => SimilarityKind::Learned,
-        k => k,
-    };
     let (gate_coverage, head_top_k) = (options.gate_coverage, options.head_top_k);
     if !(0.0..=1.0).contains(&gate_coverage) {
         anyhow::bail!("--gate-coverage {gate_coverage}: must lie in [0, 1]");
@@ -385,7 +381,7 @@ pub fn similarity_factory(
     };
     Ok(match kind {
         SimilarityKind::Lighterglue => lighterglue_factory(card, dev, graph_frame, options)?,
-        // (`Auto` was mapped to `Learned` above; the arm only keeps the match exhaustive.)
+        // `Auto`'s two attempts are assembled by `Pipeline::new`; alone it scores as `combined`.
         SimilarityKind::Auto | SimilarityKind::Combined => {
             let learned = similarity_factory(
                 SimilarityKind::Learned,
@@ -397,10 +393,7 @@ pub fn similarity_factory(
                 options,
             )?;
             let lighterglue = lighterglue_factory(card, dev, graph_frame, options)?;
-            Box::new(move |i0: &RgbImage, i1: &RgbImage| {
-                let parts = vec![learned(i0, i1)?, lighterglue(i0, i1)?];
-                Ok(Box::new(MaxSimilarity::new(parts, "combined")?) as Box<dyn AreaSimilarity>)
-            })
+            combined_factory(Rc::new(learned), lighterglue)
         }
         SimilarityKind::Learned => {
             let backbone = load_backbone()?;
@@ -444,6 +437,18 @@ pub fn similarity_factory(
                 Ok(Box::new(s) as Box<dyn AreaSimilarity>)
             })
         }
+    })
+}
+
+/// The `combined` similarity: the larger score of `learned` (shared, so that `auto` loads the
+/// backbone and head once for both of its attempts) and `lighterglue`.
+fn combined_factory(
+    learned: Rc<SimilarityFactory>,
+    lighterglue: SimilarityFactory,
+) -> SimilarityFactory {
+    Box::new(move |i0: &RgbImage, i1: &RgbImage| {
+        let parts = vec![(*learned)(i0, i1)?, lighterglue(i0, i1)?];
+        Ok(Box::new(MaxSimilarity::new(parts, "combined")?) as Box<dyn AreaSimilarity>)
     })
 }
 
@@ -576,24 +581,30 @@ impl Pipeline {
             Some(Features::PerArea) => FeatureMode::PerArea,
             None => card.best_feature_mode,
         };
-        let factory = similarity_factory(kind, &model_dir, &card, dev, mode, frame, options)?;
-        let fallback = if kind == SimilarityKind::Auto {
-            let mut wide = config.clone();
-            if options.directions.is_none() && !options.union {
-                wide.matcher.directions = DirectionRule::Consistent;
-            }
-            let combined = similarity_factory(
-                SimilarityKind::Combined,
+        let (factory, fallback) = if kind == SimilarityKind::Auto {
+            // One learned backend (backbone + head loaded once) for both attempts.
+            let learned = Rc::new(similarity_factory(
+                SimilarityKind::Learned,
                 &model_dir,
                 &card,
                 dev,
                 mode,
                 frame,
                 options,
-            )?;
-            Some(AreaMatcher::new(wide, combined)?)
+            )?);
+            let first = Rc::clone(&learned);
+            let first: SimilarityFactory =
+                Box::new(move |i0: &RgbImage, i1: &RgbImage| (*first)(i0, i1));
+            let lighterglue = lighterglue_factory(&card, dev, frame, options)?;
+            let mut wide = config.clone();
+            if options.directions.is_none() && !options.union {
+                wide.matcher.directions = DirectionRule::Consistent;
+            }
+            let wide = AreaMatcher::new(wide, combined_factory(learned, lighterglue))?;
+            (first, Some(wide))
         } else {
-            None
+            let factory = similarity_factory(kind, &model_dir, &card, dev, mode, frame, options)?;
+            (factory, None)
         };
         let matcher = AreaMatcher::new(config, factory)?;
         let points = if options.points {
