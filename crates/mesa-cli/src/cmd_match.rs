@@ -165,8 +165,10 @@ pub struct MatchOptions {
     pub kappa: f32,
     /// `--similarity lighterglue`/`combined`: exponent γ of the box-agreement factor (how well
     /// each box, mapped by the similarity transform of the matches that link the two, covers
-    /// the other box; 0 = the match share alone).
-    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_BOX_CONSISTENCY)]
+    /// the other box; 0 = the match share alone), in [0, 10].
+    #[arg(long, default_value_t = mesa_similarity::point_matches::DEFAULT_BOX_CONSISTENCY,
+          allow_negative_numbers = true,
+          value_parser = |s: &str| crate::cmd_crop::finite_in(s, 0.0, 10.0))]
     pub box_consistency: f32,
     /// Segmenter for images without masks.
     #[command(flatten)]

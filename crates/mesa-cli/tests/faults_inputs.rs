@@ -421,6 +421,18 @@ fn nonsense_option_values_are_refused_with_their_bounds() {
                 "b.png",
                 "--out",
                 out,
+                "--box-consistency",
+                "-1",
+            ],
+            "[0, 10]",
+        ),
+        (
+            vec![
+                "match",
+                "a.png",
+                "b.png",
+                "--out",
+                out,
                 "--gate-coverage",
                 "inf",
             ],

@@ -468,6 +468,18 @@ mod tests {
         assert!(
             MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue").is_err()
         );
+        for gamma in [f32::NAN, -0.5] {
+            let bad = MatchShareConfig {
+                box_consistency: gamma,
+                ..MatchShareConfig::default()
+            };
+            let e = MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue");
+            assert!(
+                e.as_ref()
+                    .is_err_and(|e| e.to_string().contains("box_consistency")),
+                "{gamma}"
+            );
+        }
     }
 
     #[test]
