@@ -129,7 +129,7 @@ fn compatible(m: &AreaMatch, k: &AreaMatch, iou: f32) -> bool {
 
 /// `|a ∩ b| / min(|a|, |b|)` (0 for an empty box).
 fn overlap_of_smaller(a: &BoxF, b: &BoxF) -> f32 {
-    let inter = a.intersection(b).map_or(0.0, |i| i.area());
+    let inter = a.overlap(b);
     let smaller = a.area().min(b.area());
     if smaller > 0.0 {
         inter / smaller
