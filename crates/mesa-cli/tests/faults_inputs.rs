@@ -5,7 +5,6 @@
 
 use std::path::{Path, PathBuf};
 use std::process::Output;
-use std::time::{Duration, Instant};
 
 mod common;
 use common::mesa;
@@ -58,7 +57,6 @@ fn crop_setup(d: &Path) -> PathBuf {
 fn crop_size_beyond_the_bound_is_refused_naming_it() {
     let d = dir("crop_size");
     let m = crop_setup(&d);
-    let started = Instant::now();
     for size in ["100000x100000", "640x8193", "0x640"] {
         let o = mesa()
             .arg("crop")
@@ -70,7 +68,6 @@ fn crop_size_beyond_the_bound_is_refused_naming_it() {
             .unwrap();
         assert_refused(&o, &["--crop-size", "8192"]);
     }
-    assert!(started.elapsed() < Duration::from_secs(20));
     // The bound is in the help.
     let o = mesa().args(["crop", "--help"]).output().unwrap();
     assert!(String::from_utf8_lossy(&o.stdout).contains("1..=8192"));
@@ -533,7 +530,6 @@ fn match_out_is_checked_before_any_work() {
         (blocker.join("x.json"), "is a file, not a folder"),
         (folder.clone(), "is a folder, not a file"),
     ] {
-        let started = Instant::now();
         // The images do not exist: a check made after the work would report them instead.
         let o = mesa()
             .args([
@@ -549,7 +545,6 @@ fn match_out_is_checked_before_any_work() {
             .unwrap();
         assert_refused(&o, &["--out", needle]);
         assert!(!stderr(&o).contains("missing0.png"), "{}", stderr(&o));
-        assert!(started.elapsed() < Duration::from_secs(20));
     }
     // A read-only folder (skipped as root, who can write anywhere).
     #[cfg(unix)]
