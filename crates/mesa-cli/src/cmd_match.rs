@@ -170,6 +170,17 @@ pub struct MatchOptions {
           allow_negative_numbers = true,
           value_parser = |s: &str| crate::cmd_crop::finite_in(s, 0.0, 10.0))]
     pub box_consistency: f32,
+    /// `--similarity lighterglue`/`combined`/`auto`: count a LighterGlue match in an area only
+    /// when its point lies on the area's masks (within 2 graph-frame px), not anywhere in its box.
+    #[arg(long)]
+    pub evidence_pixels: bool,
+    /// `--similarity lighterglue`/`combined`/`auto`: keep only the LighterGlue matches that agree
+    /// with a fundamental matrix fitted by RANSAC (Sampson distance below this many graph-frame
+    /// px; 0 = keep every match). In [0, 100].
+    #[arg(long, default_value_t = 0.0,
+          allow_negative_numbers = true,
+          value_parser = |s: &str| crate::cmd_crop::finite_in(s, 0.0, 100.0))]
+    pub evidence_ransac: f32,
     /// Segmenter for images without masks.
     #[command(flatten)]
     pub segmentation: SegmenterOptions,
@@ -466,6 +477,8 @@ fn lighterglue_factory(
         kappa: options.kappa,
         calibration: card.matcher_calibration_for("lighterglue"),
         box_consistency: options.box_consistency,
+        area_pixels: options.evidence_pixels,
+        ..MatchShareConfig::default()
     };
     config.validate().map_err(|e| {
         anyhow::anyhow!(
@@ -478,14 +491,24 @@ fn lighterglue_factory(
     matcher.top_k = options.evidence_top_k as usize;
     matcher.warm_up(graph_frame)?;
     let weighted = options.evidence_weighted;
+    let ransac_px = options.evidence_ransac;
     Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
         let backend = |message: String| CoreError::Backend {
             backend: "lighterglue".into(),
             message,
         };
-        let m = matcher
+        let mut m = matcher
             .match_images(i0, i1)
             .map_err(|e| backend(e.to_string()))?;
+        if ransac_px > 0.0 {
+            // A fixed seed: the same pair always gives the same evidence.
+            if let Some((_, inlier)) =
+                mesa_a2pm::geometric::ransac_fundamental(&m, ransac_px as f64, 1000, 0)
+            {
+                let mut keep = inlier.into_iter();
+                m.retain(|_| keep.next().unwrap_or(false));
+            }
+        }
         let evidence = PointMatchEvidence::new(
             m.iter().map(|c| [c.x0, c.y0]).collect(),
             m.iter().map(|c| [c.x1, c.y1]).collect(),

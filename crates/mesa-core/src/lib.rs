@@ -24,4 +24,7 @@ pub use error::CoreError;
 pub use frame::{Affine2, Size};
 pub use image::RgbImage;
 pub use mask::{Mask, Masks, PixelBox};
-pub use traits::{AreaImageRef, AreaSimilarity, Correspondence, ImageSide, PointMatcher, Segment};
+pub use traits::{
+    AreaImageRef, AreaPixels, AreaSimilarity, Correspondence, ImageSide, NodeMasks, PointMatcher,
+    Segment,
+};

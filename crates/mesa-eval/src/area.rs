@@ -219,6 +219,38 @@ pub fn evaluate_area_pair(gt: &dyn GtGeometry, matches: &[(BoxF, BoxF)]) -> Area
     }
 }
 
+/// How many of the given areas could be matched at all: the size of a one-to-one set of
+/// `(box0[i], box1[j])` pairs with AOR ≥ `min_aor`, chosen greedily by AOR (highest first).
+/// A yardstick for a matcher that picks among these areas (its matches per pair at AMP = 1
+/// cannot exceed the maximum, which the greedy choice reaches on most inputs).
+pub fn matchable_areas(
+    gt: &dyn GtGeometry,
+    boxes0: &[BoxF],
+    boxes1: &[BoxF],
+    min_aor: f64,
+) -> usize {
+    let mut candidates = Vec::new();
+    for (i, b0) in boxes0.iter().enumerate() {
+        for (j, b1) in boxes1.iter().enumerate() {
+            let r = aor(gt, b0, b1);
+            if !r.failed && r.aor >= min_aor {
+                candidates.push((r.aor, i, j));
+            }
+        }
+    }
+    candidates.sort_by(|a, b| b.0.total_cmp(&a.0));
+    let (mut used0, mut used1) = (vec![false; boxes0.len()], vec![false; boxes1.len()]);
+    let mut n = 0;
+    for (_, i, j) in candidates {
+        if !used0[i] && !used1[j] {
+            used0[i] = true;
+            used1[j] = true;
+            n += 1;
+        }
+    }
+    n
+}
+
 /// Area metrics over a set of pairs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AreaSummary {
@@ -321,6 +353,31 @@ mod tests {
         let r = aor(&g, &b, &BoxF::new(200.0, 200.0, 240.0, 240.0));
         assert_eq!(r.aor, 0.0);
         assert!(!r.failed);
+    }
+
+    #[test]
+    fn matchable_areas_is_one_to_one_and_thresholded() {
+        let g = hom(Mat3::IDENTITY);
+        let a = BoxF::new(10.0, 10.0, 50.0, 50.0);
+        let b = BoxF::new(100.0, 100.0, 180.0, 160.0);
+        let far = BoxF::new(300.0, 200.0, 340.0, 240.0);
+        // Two exact counterparts, one area without any: 2.
+        assert_eq!(matchable_areas(&g, &[a, b, far], &[b, a], 0.6), 2);
+        // One area in image 1 cannot serve two areas of image 0.
+        assert_eq!(matchable_areas(&g, &[a, a], &[a], 0.6), 1);
+        // A half-overlapping counterpart (AOR 0.5) counts at 0.4, not at 0.6.
+        let half = BoxF::new(30.0, 10.0, 70.0, 50.0);
+        assert_eq!(matchable_areas(&g, &[a], &[half], 0.6), 0);
+        assert_eq!(matchable_areas(&g, &[a], &[half], 0.4), 1);
+        // Overlapping boxes: each still matches itself best.
+        let boxes: Vec<BoxF> = (0..5)
+            .map(|k| {
+                let x = (k * 37 % 200) as f32;
+                BoxF::new(x, x / 2.0, x + 60.0, x / 2.0 + 50.0)
+            })
+            .collect();
+        let n = matchable_areas(&g, &boxes, &boxes, 0.6);
+        assert_eq!(n, 5, "every box matches itself");
     }
 
     #[test]

@@ -31,7 +31,10 @@ pub mod mma;
 pub mod pose;
 pub mod synthetic;
 
-pub use area::{aor, evaluate_area_pair, summarise_areas, AorResult, AreaPairMetrics, AreaSummary};
+pub use area::{
+    aor, evaluate_area_pair, matchable_areas, summarise_areas, AorResult, AreaPairMetrics,
+    AreaSummary,
+};
 pub use auc::{pose_auc, PoseAuc};
 pub use error::EvalError;
 pub use geometry::{Intrinsics, Mat3, RigidTransform, Vec3};

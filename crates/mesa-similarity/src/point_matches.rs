@@ -26,7 +26,9 @@
 //! and `Sim = √(σ⁰·σ¹) · (√(IoU₁ · IoU₀))^γ` with γ = `box_consistency` (default 0: off; see
 //! `docs/similarity.md` for why). Pairs with fewer than 3 linking matches keep the share alone.
 
-use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, Size};
+use std::collections::HashMap;
+
+use mesa_core::{AreaImageRef, AreaPixels, AreaSimilarity, BoxF, CoreError, ImageSide, Size};
 use serde::{Deserialize, Serialize};
 
 use crate::{Calibration, SimilarityError};
@@ -97,35 +99,82 @@ impl PointMatchEvidence {
 
     /// `(m_ab, m_a, m_b)`: match weight between the boxes, from `box0`, into `box1`.
     pub fn masses(&self, box0: &BoxF, box1: &BoxF) -> (f32, f32, f32) {
-        let (mut ab, mut a, mut b) = (0.0f32, 0.0f32, 0.0f32);
-        for ((p0, p1), &w) in self.xy0.iter().zip(&self.xy1).zip(&self.weight) {
-            let in0 = inside(box0, p0);
-            let in1 = inside(box1, p1);
-            if in0 {
-                a += w;
-            }
-            if in1 {
-                b += w;
-            }
-            if in0 && in1 {
-                ab += w;
-            }
+        let (a, b) = (self.in_box(0, box0), self.in_box(1, box1));
+        (
+            self.weight_of(&a.and(&b)),
+            self.weight_of(&a),
+            self.weight_of(&b),
+        )
+    }
+
+    /// Total weight of the matches in `set`.
+    pub fn weight_of(&self, set: &MatchSet) -> f32 {
+        set.iter().map(|i| self.weight[i]).sum()
+    }
+
+    /// The matches that start (`side` 0) or end (`side` 1) inside `b`.
+    pub fn in_box(&self, side: usize, b: &BoxF) -> MatchSet {
+        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+        MatchSet::from_fn(points.len(), |i| inside(b, &points[i]))
+    }
+
+    /// The matches that start (`side` 0) or end (`side` 1) inside `b` and on one of the masks
+    /// of `mask_ids` (`hits`: which masks each match point lies on, from [`Self::mask_hits`]);
+    /// an empty `mask_ids` means the whole box.
+    pub fn in_area(&self, side: usize, b: &BoxF, mask_ids: &[usize], hits: &MaskHits) -> MatchSet {
+        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+        if mask_ids.is_empty() {
+            return self.in_box(side, b);
         }
-        (ab, a, b)
+        let wanted = MatchSet::from_indices(hits.mask_count, mask_ids);
+        MatchSet::from_fn(points.len(), |i| {
+            inside(b, &points[i]) && hits.per_match.get(i).is_some_and(|h| h.intersects(&wanted))
+        })
+    }
+
+    /// For every match point of `side`, the masks of `pixels` holding a pixel within
+    /// `margin_px` of it.
+    pub fn mask_hits(&self, side: usize, pixels: &AreaPixels<'_>, margin_px: f32) -> MaskHits {
+        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+        let n = pixels.masks.len();
+        let per_match = points
+            .iter()
+            .map(|&p| MatchSet::from_fn(n, |m| pixels.mask_contains(m, p, margin_px)))
+            .collect();
+        MaskHits {
+            mask_count: n,
+            per_match,
+        }
     }
 
     /// Raw match-share similarity `(Sim, σ⁰, σ¹)` of an area pair with pseudo-count `kappa` and
     /// box-agreement exponent `gamma` (see the module docs; `gamma = 0`: the share alone).
     pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32, gamma: f32) -> (f32, f32, f32) {
-        let (ab, a, b) = self.masses(box0, box1);
+        let (a, b) = (self.in_box(0, box0), self.in_box(1, box1));
+        self.share_of_sets(&a, &b, box0, box1, kappa, gamma)
+    }
+
+    /// [`Self::match_share`] for the matches `a` that start in area a (box `box0`) and `b` that
+    /// end in area b (box `box1`).
+    pub fn share_of_sets(
+        &self,
+        a: &MatchSet,
+        b: &MatchSet,
+        box0: &BoxF,
+        box1: &BoxF,
+        kappa: f32,
+        gamma: f32,
+    ) -> (f32, f32, f32) {
+        let links = a.and(b);
+        let ab = self.weight_of(&links);
         if ab <= 0.0 {
             return (0.0, 0.0, 0.0);
         }
-        let s0 = (ab / (a + kappa)).min(1.0);
-        let s1 = (ab / (b + kappa)).min(1.0);
+        let s0 = (ab / (self.weight_of(a) + kappa)).min(1.0);
+        let s1 = (ab / (self.weight_of(b) + kappa)).min(1.0);
         let share = (s0 * s1).sqrt();
         let agreement = if gamma > 0.0 {
-            self.box_agreement(box0, box1)
+            self.agreement_of_links(&links, box0, box1)
                 .map_or(1.0, |g| g.powf(gamma))
         } else {
             1.0
@@ -137,13 +186,13 @@ impl PointMatchEvidence {
     /// to the matches that link the two boxes; `None` with fewer than 3 linking matches or a
     /// degenerate fit.
     pub fn box_agreement(&self, box0: &BoxF, box1: &BoxF) -> Option<f32> {
-        let links: Vec<([f32; 2], [f32; 2])> = self
-            .xy0
-            .iter()
-            .zip(&self.xy1)
-            .filter(|(p0, p1)| inside(box0, p0) && inside(box1, p1))
-            .map(|(p0, p1)| (*p0, *p1))
-            .collect();
+        let links = self.in_box(0, box0).and(&self.in_box(1, box1));
+        self.agreement_of_links(&links, box0, box1)
+    }
+
+    fn agreement_of_links(&self, links: &MatchSet, box0: &BoxF, box1: &BoxF) -> Option<f32> {
+        let links: Vec<([f32; 2], [f32; 2])> =
+            links.iter().map(|i| (self.xy0[i], self.xy1[i])).collect();
         if links.len() < 3 {
             return None;
         }
@@ -157,6 +206,84 @@ impl PointMatchEvidence {
         let iou0 = clip(inv.apply_box(box1), 0).iou(box0);
         Some((iou0 * iou1).max(0.0).sqrt())
     }
+}
+
+/// A set of indices below a fixed length (one bit each).
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct MatchSet {
+    words: Vec<u64>,
+}
+
+impl MatchSet {
+    /// The indices `i < n` for which `f(i)` holds.
+    pub fn from_fn(n: usize, mut f: impl FnMut(usize) -> bool) -> Self {
+        let mut words = vec![0u64; n.div_ceil(64)];
+        for i in 0..n {
+            if f(i) {
+                words[i / 64] |= 1 << (i % 64);
+            }
+        }
+        Self { words }
+    }
+
+    /// The given indices (those ≥ `n` are left out).
+    pub fn from_indices(n: usize, indices: &[usize]) -> Self {
+        let mut words = vec![0u64; n.div_ceil(64)];
+        for &i in indices.iter().filter(|&&i| i < n) {
+            words[i / 64] |= 1 << (i % 64);
+        }
+        Self { words }
+    }
+
+    /// The indices in both sets.
+    pub fn and(&self, other: &Self) -> Self {
+        Self {
+            words: self
+                .words
+                .iter()
+                .zip(&other.words)
+                .map(|(a, b)| a & b)
+                .collect(),
+        }
+    }
+
+    /// Whether the two sets share an index.
+    pub fn intersects(&self, other: &Self) -> bool {
+        self.words.iter().zip(&other.words).any(|(a, b)| a & b != 0)
+    }
+
+    /// Number of indices in the set.
+    pub fn len(&self) -> usize {
+        self.words.iter().map(|w| w.count_ones() as usize).sum()
+    }
+
+    /// Whether the set is empty.
+    pub fn is_empty(&self) -> bool {
+        self.words.iter().all(|&w| w == 0)
+    }
+
+    /// The indices, ascending.
+    pub fn iter(&self) -> impl Iterator<Item = usize> + '_ {
+        self.words.iter().enumerate().flat_map(|(k, &w)| {
+            let mut w = w;
+            std::iter::from_fn(move || {
+                if w == 0 {
+                    return None;
+                }
+                let bit = w.trailing_zeros() as usize;
+                w &= w - 1;
+                Some(k * 64 + bit)
+            })
+        })
+    }
+}
+
+/// For every match point of one image, the input masks it lies on
+/// ([`PointMatchEvidence::mask_hits`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct MaskHits {
+    mask_count: usize,
+    per_match: Vec<MatchSet>,
 }
 
 /// `x' = [a −b; b a]·x + t`: scale `√(a² + b²)`, rotation `atan2(b, a)`.
@@ -261,7 +388,22 @@ pub struct MatchShareConfig {
     /// Exponent γ of the box-agreement factor (0: off).
     #[serde(default = "default_box_consistency")]
     pub box_consistency: f32,
+    /// Count a match point in an area only when it lies on the area's masks (within
+    /// `mask_margin_px`), not anywhere in its box; needs [`AreaSimilarity::set_area_pixels`]
+    /// (areas without pixels fall back to their boxes).
+    #[serde(default)]
+    pub area_pixels: bool,
+    /// How far (graph-frame px, Chebyshev) from a mask a match point still counts as on it.
+    #[serde(default = "default_mask_margin_px")]
+    pub mask_margin_px: f32,
 }
+
+fn default_mask_margin_px() -> f32 {
+    DEFAULT_MASK_MARGIN_PX
+}
+
+/// Default [`MatchShareConfig::mask_margin_px`]: keypoints sit on edges, often a mask's border.
+pub const DEFAULT_MASK_MARGIN_PX: f32 = 2.0;
 
 fn default_box_consistency() -> f32 {
     DEFAULT_BOX_CONSISTENCY
@@ -279,6 +421,8 @@ impl Default for MatchShareConfig {
             kappa: DEFAULT_MATCH_SHARE_KAPPA,
             calibration: Calibration::Identity,
             box_consistency: DEFAULT_BOX_CONSISTENCY,
+            area_pixels: false,
+            mask_margin_px: DEFAULT_MASK_MARGIN_PX,
         }
     }
 }
@@ -290,6 +434,12 @@ impl MatchShareConfig {
             return Err(SimilarityError::BadParameter {
                 name: "box_consistency",
                 message: format!("{} is not a finite number ≥ 0", self.box_consistency),
+            });
+        }
+        if !(self.mask_margin_px.is_finite() && (0.0..=64.0).contains(&self.mask_margin_px)) {
+            return Err(SimilarityError::BadParameter {
+                name: "mask_margin_px",
+                message: format!("{} is not a finite number in [0, 64]", self.mask_margin_px),
             });
         }
         if !(self.kappa.is_finite() && self.kappa >= 0.0) {
@@ -307,6 +457,8 @@ pub struct MatchShareSimilarity {
     evidence: PointMatchEvidence,
     config: MatchShareConfig,
     name: String,
+    /// Per side: node id → the matches on that area's pixels (set by `set_area_pixels`).
+    members: [HashMap<usize, MatchSet>; 2],
 }
 
 impl MatchShareSimilarity {
@@ -322,6 +474,7 @@ impl MatchShareSimilarity {
             evidence,
             config,
             name: name.into(),
+            members: [HashMap::new(), HashMap::new()],
         })
     }
 
@@ -332,11 +485,19 @@ impl MatchShareSimilarity {
 
     /// Raw (uncalibrated) scores.
     pub fn raw_scores(&self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Vec<f32> {
+        let set = |side: usize, r: &AreaImageRef| -> MatchSet {
+            match self.members[side].get(&r.node) {
+                Some(m) => m.clone(),
+                None => self.evidence.in_box(side, &r.box_in_graph),
+            }
+        };
         pairs
             .iter()
             .map(|(a, b)| {
                 self.evidence
-                    .match_share(
+                    .share_of_sets(
+                        &set(0, a),
+                        &set(1, b),
                         &a.box_in_graph,
                         &b.box_in_graph,
                         self.config.kappa,
@@ -356,6 +517,36 @@ impl AreaSimilarity for MatchShareSimilarity {
         let _span = tracing::info_span!("similarity_match_share", pairs = pairs.len()).entered();
         let raw = self.raw_scores(pairs);
         Ok(self.config.calibration.apply(&raw))
+    }
+
+    fn set_area_pixels(
+        &mut self,
+        side: ImageSide,
+        areas: &AreaPixels<'_>,
+    ) -> Result<(), CoreError> {
+        if !self.config.area_pixels {
+            return Ok(());
+        }
+        let _span =
+            tracing::info_span!("match_share_area_pixels", nodes = areas.nodes.len()).entered();
+        let s = match side {
+            ImageSide::First => 0,
+            ImageSide::Second => 1,
+        };
+        let hits = self
+            .evidence
+            .mask_hits(s, areas, self.config.mask_margin_px);
+        self.members[s] = areas
+            .nodes
+            .iter()
+            .map(|n| {
+                let set = self
+                    .evidence
+                    .in_area(s, &n.box_in_graph, &n.mask_ids, &hits);
+                (n.node, set)
+            })
+            .collect();
+        Ok(())
     }
 }
 
@@ -421,6 +612,134 @@ mod tests {
         // A target a quarter the size inside it: 2×2 of a's 5×5 points, σ⁰ = 4/25, σ¹ = 1.
         assert!((s(&smaller) - 0.4).abs() < 1e-6, "{}", s(&smaller));
         assert_eq!(s(&elsewhere), 0.0);
+    }
+
+    /// A mask of `frame` set on the pixels where `f` holds.
+    fn mask_where(frame: Size, f: impl Fn(u32, u32) -> bool) -> mesa_core::Mask {
+        let full: Vec<bool> = (0..frame.height)
+            .flat_map(|y| (0..frame.width).map(move |x| (x, y)))
+            .map(|(x, y)| f(x, y))
+            .collect();
+        mesa_core::Mask::from_full(frame, &full).unwrap()
+    }
+
+    #[test]
+    fn area_pixels_count_only_the_matches_on_the_masks() {
+        let ev = translated_grid();
+        // Masks at half the graph frame's resolution (the membership test scales points).
+        let graph_frame = Size::new(400, 300);
+        let frame = Size::new(200, 150);
+        let mut masks = mesa_core::Masks::new(frame);
+        // Mask 0: the left half of the box [0, 100)² (graph x < 50 → mask x < 25).
+        masks.push(mask_where(frame, |x, y| x < 25 && y < 50), None, None);
+        // Mask 1: a diagonal band.
+        masks.push(
+            mask_where(frame, |x, y| (x as i32 - y as i32).abs() < 6),
+            None,
+            None,
+        );
+        let nodes = vec![
+            mesa_core::NodeMasks {
+                node: 7,
+                box_in_graph: BoxF::new(0.0, 0.0, 100.0, 100.0),
+                mask_ids: vec![0],
+            },
+            mesa_core::NodeMasks {
+                node: 8,
+                box_in_graph: BoxF::new(0.0, 0.0, 200.0, 200.0),
+                mask_ids: vec![0, 1],
+            },
+            mesa_core::NodeMasks {
+                node: 9,
+                box_in_graph: BoxF::new(0.0, 0.0, 100.0, 100.0),
+                mask_ids: vec![],
+            },
+        ];
+        let pixels = AreaPixels {
+            masks: &masks,
+            graph_frame,
+            nodes: &nodes,
+        };
+        for margin in [0.0f32, 2.0, 7.0] {
+            let hits = ev.mask_hits(0, &pixels, margin);
+            for n in &nodes {
+                let set = ev.in_area(0, &n.box_in_graph, &n.mask_ids, &hits);
+                // Brute force: in the box and a mask pixel within `margin` graph-frame px.
+                let expected = MatchSet::from_fn(ev.len(), |i| {
+                    let p = ev.xy0[i];
+                    if !inside(&n.box_in_graph, &p) {
+                        return false;
+                    }
+                    if n.mask_ids.is_empty() {
+                        return true;
+                    }
+                    n.mask_ids.iter().any(|&m| {
+                        let mask = &masks.entries[m].mask;
+                        (0..frame.height).any(|y| {
+                            (0..frame.width).any(|x| {
+                                let (gx0, gx1) = (2.0 * x as f32, 2.0 * x as f32 + 2.0);
+                                let (gy0, gy1) = (2.0 * y as f32, 2.0 * y as f32 + 2.0);
+                                mask.get(x, y)
+                                    && p[0] + margin >= gx0
+                                    && p[0] - margin < gx1
+                                    && p[1] + margin >= gy0
+                                    && p[1] - margin < gy1
+                            })
+                        })
+                    })
+                });
+                assert_eq!(set, expected, "node {} margin {margin}", n.node);
+            }
+        }
+        // Node 7 with margin 0: grid points x ∈ {10, 30}, y < 100 → 2 × 5.
+        let hits = ev.mask_hits(0, &pixels, 0.0);
+        assert_eq!(ev.in_area(0, &nodes[0].box_in_graph, &[0], &hits).len(), 10);
+
+        // The backend uses the pixels only when asked to.
+        let target = area(ImageSide::Second, 0, BoxF::new(100.0, 50.0, 200.0, 150.0));
+        let source = area(ImageSide::First, 7, nodes[0].box_in_graph);
+        let config = MatchShareConfig {
+            kappa: 0.0,
+            area_pixels: true,
+            mask_margin_px: 0.0,
+            ..MatchShareConfig::default()
+        };
+        let mut on = MatchShareSimilarity::new(ev.clone(), config, "lighterglue").unwrap();
+        on.set_area_pixels(ImageSide::First, &pixels).unwrap();
+        let mut off = MatchShareSimilarity::new(
+            ev.clone(),
+            MatchShareConfig {
+                area_pixels: false,
+                ..config
+            },
+            "lighterglue",
+        )
+        .unwrap();
+        off.set_area_pixels(ImageSide::First, &pixels).unwrap();
+        // Box: all 25 of a's matches land in the target (Sim 1). Pixels: the 10 on the mask
+        // all land there (σ⁰ = 1) but are 10 of the target's 25 (σ¹ = 0.4).
+        assert!((off.score(&[(source, target)]).unwrap()[0] - 1.0).abs() < 1e-6);
+        let s = on.score(&[(source, target)]).unwrap()[0];
+        assert!((s - 0.4f32.sqrt()).abs() < 1e-6, "{s}");
+    }
+
+    #[test]
+    fn match_sets_agree_with_a_bool_vector() {
+        let n = 200;
+        let bits: Vec<bool> = (0..n).map(|i| (i * 7 + i / 3) % 5 < 2).collect();
+        let other: Vec<bool> = (0..n).map(|i| i % 3 == 0).collect();
+        let a = MatchSet::from_fn(n, |i| bits[i]);
+        let b = MatchSet::from_fn(n, |i| other[i]);
+        let listed: Vec<usize> = (0..n).filter(|&i| bits[i]).collect();
+        assert_eq!(a.iter().collect::<Vec<_>>(), listed);
+        assert_eq!(MatchSet::from_indices(n, &listed), a);
+        assert_eq!(a.len(), listed.len());
+        let both: Vec<usize> = (0..n).filter(|&i| bits[i] && other[i]).collect();
+        assert_eq!(a.and(&b).iter().collect::<Vec<_>>(), both);
+        assert_eq!(a.intersects(&b), !both.is_empty());
+        assert!(MatchSet::from_fn(n, |_| false).is_empty());
+        // Indices out of range are left out.
+        assert!(MatchSet::from_indices(3, &[5]).is_empty());
     }
 
     #[test]

@@ -14,7 +14,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use mesa_area_graph::{AreaGraph, AreaGraphConfig};
-use mesa_core::{Affine2, AreaSimilarity, BoxF, CoreError, Masks, PointMatcher, RgbImage, Size};
+use mesa_core::{
+    Affine2, AreaPixels, AreaSimilarity, BoxF, CoreError, ImageSide, Masks, NodeMasks,
+    PointMatcher, RgbImage, Size,
+};
 use mesa_energy::{GraphMatcher, MatcherConfig};
 use serde::{Deserialize, Serialize};
 
@@ -334,6 +337,20 @@ impl AreaMatcher {
         let graph_image1 = resize_image(image1, frame);
         let mut similarity =
             (self.similarity)(&graph_image0, &graph_image1).map_err(MesaError::Similarity)?;
+        for (side, graph, masks) in [
+            (ImageSide::First, &graph0, masks0),
+            (ImageSide::Second, &graph1, masks1),
+        ] {
+            let nodes = node_masks(graph);
+            let pixels = AreaPixels {
+                masks,
+                graph_frame: frame,
+                nodes: &nodes,
+            };
+            similarity
+                .set_area_pixels(side, &pixels)
+                .map_err(MesaError::Similarity)?;
+        }
         let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
 
         let result = self
@@ -380,6 +397,27 @@ impl AreaMatcher {
             stats,
         })
     }
+}
+
+/// Every node of `graph` with the input masks it is made of (none for the root: its box).
+fn node_masks(graph: &AreaGraph) -> Vec<NodeMasks> {
+    graph
+        .node_indices()
+        .into_iter()
+        .map(|n| {
+            let node = graph.node(n);
+            let is_root = n == graph.root();
+            NodeMasks {
+                node: n.index(),
+                box_in_graph: node.box_in_graph,
+                mask_ids: if is_root {
+                    Vec::new()
+                } else {
+                    node.mask_ids.clone()
+                },
+            }
+        })
+        .collect()
 }
 
 fn to_image(image_from_graph: &Affine2, box_in_graph: &BoxF, image: Size) -> BoxF {

@@ -4,7 +4,7 @@
 
 use std::sync::Arc;
 
-use mesa::{AreaMatcher, AreaMatcherConfig, SimilarityFactory};
+use mesa::{AreaMatcher, AreaMatcherConfig, DirectionRule, SimilarityFactory};
 use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, ImageSide, Masks};
 use mesa_synth::gt::{relative_pose, warp_box, BoxWarpParams, ViewGt};
 use mesa_synth::{generate_pair, PhotoSet, RenderedView, SyntheticPair, Viewpoint};
@@ -55,9 +55,11 @@ impl Scene {
     }
 }
 
-/// Ground-truth similarity: the mean of both directions' warped-box IoU.
+/// Ground-truth similarity: the mean of both directions' warped-box IoU (`aor_map: None`), or
+/// the evaluation's AOR mapped linearly from `[lo, hi]` to `[0, 1]`.
 struct GtSimilarity {
     scene: Arc<Scene>,
+    aor_map: Option<(f32, f32)>,
 }
 
 impl AreaSimilarity for GtSimilarity {
@@ -73,6 +75,10 @@ impl AreaSimilarity for GtSimilarity {
                 } else {
                     (b, a)
                 };
+                if let Some((lo, hi)) = self.aor_map {
+                    let r = self.scene.aor(&a.box_in_graph, &b.box_in_graph);
+                    return ((r - lo) / (hi - lo)).clamp(0.0, 1.0);
+                }
                 let f = self
                     .scene
                     .warp(0, &a.box_in_graph)
@@ -88,18 +94,33 @@ impl AreaSimilarity for GtSimilarity {
 }
 
 fn run(seed: u64, viewpoint: Viewpoint) -> (usize, f32) {
+    let config = AreaMatcherConfig::preset("indoor").expect("preset");
+    let aors = run_aors(seed, viewpoint, None, config);
+    let mean = if aors.is_empty() {
+        0.0
+    } else {
+        aors.iter().sum::<f32>() / aors.len() as f32
+    };
+    (aors.len(), mean)
+}
+
+/// The AOR of every match on scene `seed` with the ground-truth similarity (`aor_map`: see
+/// [`GtSimilarity`]) and `config`.
+fn run_aors(
+    seed: u64,
+    viewpoint: Viewpoint,
+    aor_map: Option<(f32, f32)>,
+    config: AreaMatcherConfig,
+) -> Vec<f32> {
     let s = Arc::new(scene(seed, viewpoint));
     let for_factory = Arc::clone(&s);
     let factory: SimilarityFactory = Box::new(move |_, _| {
         Ok(Box::new(GtSimilarity {
             scene: Arc::clone(&for_factory),
+            aor_map,
         }) as Box<dyn AreaSimilarity>)
     });
-    let matcher = AreaMatcher::new(
-        AreaMatcherConfig::preset("indoor").expect("preset"),
-        factory,
-    )
-    .expect("matcher");
+    let matcher = AreaMatcher::new(config, factory).expect("matcher");
     let result = matcher
         .match_areas(
             &s.views[0].colour,
@@ -116,20 +137,15 @@ fn run(seed: u64, viewpoint: Viewpoint) -> (usize, f32) {
         .iter()
         .map(|m| s.aor(&m.box0, &m.box1))
         .collect();
-    let mean = if aors.is_empty() {
-        0.0
-    } else {
-        aors.iter().sum::<f32>() / aors.len() as f32
-    };
     eprintln!(
-        "seed {seed} {viewpoint:?}: {} matches, mean AOR {mean:.3}, nodes {}/{}, computed {}, pruned {}",
+        "seed {seed} {viewpoint:?}: {} matches, nodes {}/{}, computed {}, pruned {}",
         aors.len(),
         result.stats.nodes0,
         result.stats.nodes1,
         result.stats.similarity_calls,
         result.stats.pruned
     );
-    (aors.len(), mean)
+    aors
 }
 
 #[test]
@@ -147,4 +163,43 @@ fn gt_similarity_gives_high_aor_on_synthetic_scenes() {
     eprintln!("overall: {total} matches, mean AOR {mean:.3}");
     assert!(total >= 8, "too few matches: {total}");
     assert!(mean >= 0.7, "mean AOR {mean:.3} < 0.7");
+}
+
+/// The matcher's ceiling on wide baselines (30–106° apart): the similarity is the evaluation's
+/// own AOR (an oracle no learned score can beat: 0 at AOR ≤ 0.3, 1 at AOR ≥ 0.7). With the
+/// `consistent` rule the matcher finds about 3 areas per pair at mean AOR ≈ 0.6; the paper's
+/// `both` rule finds about one pair in two, because differently decomposed views rarely give
+/// the same area pair in both directions. No similarity makes the matcher do better on these
+/// scenes, which is what the `synthetic-wide` figures are measured against.
+#[test]
+fn oracle_similarity_bounds_the_matcher_on_wide_scenes() {
+    let seeds = 0..20u64;
+    let n = seeds.clone().count() as f32;
+    let mut figures = Vec::new();
+    for dirs in [
+        DirectionRule::Both,
+        DirectionRule::Consistent,
+        DirectionRule::Union,
+    ] {
+        let mut config = AreaMatcherConfig::preset("indoor").expect("preset");
+        config.matcher.directions = dirs;
+        let aors: Vec<f32> = seeds
+            .clone()
+            .flat_map(|seed| run_aors(seed, Viewpoint::Wide, Some((0.3, 0.7)), config.clone()))
+            .collect();
+        let per_pair = aors.len() as f32 / n;
+        let mean = aors.iter().sum::<f32>() / aors.len().max(1) as f32;
+        let amp = aors.iter().filter(|&&a| a >= 0.6).count() as f32 / aors.len().max(1) as f32;
+        eprintln!(
+            "oracle similarity, wide, {dirs:?}: {per_pair:.2} matches per pair, mean AOR {mean:.3}, AMP@0.6 {amp:.3}"
+        );
+        figures.push((per_pair, mean, amp));
+    }
+    let (both, consistent, union) = (figures[0], figures[1], figures[2]);
+    assert!(consistent.0 >= 2.5, "consistent: {consistent:?}");
+    assert!(consistent.1 >= 0.55, "consistent: {consistent:?}");
+    assert!(
+        union.0 >= consistent.0 && consistent.0 >= both.0,
+        "{figures:?}"
+    );
 }
