@@ -181,6 +181,12 @@ pub struct MatchOptions {
           allow_negative_numbers = true,
           value_parser = |s: &str| crate::cmd_crop::finite_in(s, 0.0, 100.0))]
     pub evidence_ransac: f32,
+    /// `--similarity auto`: the level of the source areas of the second (wide-baseline) attempt,
+    /// in 0..=3 (level 0 smallest; the first attempt keeps the preset's, 1). Small areas seen
+    /// tens of degrees apart rarely have a counterpart whose box overlaps theirs well.
+    #[arg(long, default_value_t = DEFAULT_WIDE_SOURCE_LEVEL,
+          value_parser = clap::value_parser!(u8).range(0..=3))]
+    pub wide_source_level: u8,
     /// Segmenter for images without masks.
     #[command(flatten)]
     pub segmentation: SegmenterOptions,
@@ -555,6 +561,9 @@ fn pipeline_config(args: &MatchOptions) -> anyhow::Result<AreaMatcherConfig> {
     Ok(config)
 }
 
+/// Default `--wide-source-level` (see `docs/similarity.md`, "Wide baselines").
+pub const DEFAULT_WIDE_SOURCE_LEVEL: u8 = 2;
+
 /// A prepared pipeline: configuration, similarity backend and (optionally) the point matcher,
 /// loaded once and reused for every pair.
 pub struct Pipeline {
@@ -625,6 +634,8 @@ impl Pipeline {
             if options.directions.is_none() && !options.union {
                 wide.matcher.directions = DirectionRule::Consistent;
             }
+            wide.graph.source_level = options.wide_source_level;
+            wide.matcher.source_level = options.wide_source_level;
             let wide = AreaMatcher::new(wide, combined_factory(learned, lighterglue))?;
             (first, Some(wide))
         } else {

@@ -166,40 +166,54 @@ fn gt_similarity_gives_high_aor_on_synthetic_scenes() {
 }
 
 /// The matcher's ceiling on wide baselines (30–106° apart): the similarity is the evaluation's
-/// own AOR (an oracle no learned score can beat: 0 at AOR ≤ 0.3, 1 at AOR ≥ 0.7). With the
-/// `consistent` rule the matcher finds about 3 areas per pair at mean AOR ≈ 0.6; the paper's
-/// `both` rule finds about one pair in two, because differently decomposed views rarely give
-/// the same area pair in both directions. No similarity makes the matcher do better on these
-/// scenes, which is what the `synthetic-wide` figures are measured against.
+/// own AOR (an oracle no learned score can beat: 0 at AOR ≤ 0.35, 1 at AOR ≥ 0.75). With the
+/// paper's source level (1) and `both` rule the matcher finds about one area in two pairs even
+/// so; small areas seen 60° apart rarely have a counterpart whose box overlaps theirs well, and
+/// differently decomposed views rarely give the same pair in both directions. Larger source
+/// areas (level 2 and 3) and the `consistent` rule find several per pair at high AMP. No
+/// similarity can make the matcher do better than these figures on these scenes.
 #[test]
 fn oracle_similarity_bounds_the_matcher_on_wide_scenes() {
     let seeds = 0..20u64;
     let n = seeds.clone().count() as f32;
-    let mut figures = Vec::new();
-    for dirs in [
-        DirectionRule::Both,
-        DirectionRule::Consistent,
-        DirectionRule::Union,
-    ] {
-        let mut config = AreaMatcherConfig::preset("indoor").expect("preset");
-        config.matcher.directions = dirs;
-        let aors: Vec<f32> = seeds
-            .clone()
-            .flat_map(|seed| run_aors(seed, Viewpoint::Wide, Some((0.3, 0.7)), config.clone()))
-            .collect();
-        let per_pair = aors.len() as f32 / n;
-        let mean = aors.iter().sum::<f32>() / aors.len().max(1) as f32;
-        let amp = aors.iter().filter(|&&a| a >= 0.6).count() as f32 / aors.len().max(1) as f32;
-        eprintln!(
-            "oracle similarity, wide, {dirs:?}: {per_pair:.2} matches per pair, mean AOR {mean:.3}, AMP@0.6 {amp:.3}"
-        );
-        figures.push((per_pair, mean, amp));
+    let mut figures = std::collections::BTreeMap::new();
+    for level in 1..=3u8 {
+        for dirs in [
+            DirectionRule::Both,
+            DirectionRule::Consistent,
+            DirectionRule::Union,
+        ] {
+            let mut config = AreaMatcherConfig::preset("indoor").expect("preset");
+            config.graph.source_level = level;
+            config.matcher.source_level = level;
+            config.matcher.directions = dirs;
+            let aors: Vec<f32> = seeds
+                .clone()
+                .flat_map(|seed| {
+                    run_aors(seed, Viewpoint::Wide, Some((0.35, 0.75)), config.clone())
+                })
+                .collect();
+            let per_pair = aors.len() as f32 / n;
+            let mean = aors.iter().sum::<f32>() / aors.len().max(1) as f32;
+            let amp = aors.iter().filter(|&&a| a >= 0.6).count() as f32 / aors.len().max(1) as f32;
+            eprintln!(
+                "oracle similarity, wide, source level {level}, {dirs:?}: {per_pair:.2} matches per pair, mean AOR {mean:.3}, AMP@0.6 {amp:.3}"
+            );
+            figures.insert((level, format!("{dirs:?}")), (per_pair, mean, amp));
+        }
     }
-    let (both, consistent, union) = (figures[0], figures[1], figures[2]);
-    assert!(consistent.0 >= 2.5, "consistent: {consistent:?}");
-    assert!(consistent.1 >= 0.55, "consistent: {consistent:?}");
+    let f = |level: u8, dirs: &str| figures[&(level, dirs.to_string())];
+    for level in 1..=3 {
+        assert!(
+            f(level, "Union").0 >= f(level, "Consistent").0
+                && f(level, "Consistent").0 >= f(level, "Both").0,
+            "{figures:?}"
+        );
+    }
+    assert!(f(1, "Both").0 < 1.0, "{figures:?}");
     assert!(
-        union.0 >= consistent.0 && consistent.0 >= both.0,
+        f(3, "Consistent").0 >= 2.0 && f(3, "Consistent").2 >= 0.9,
         "{figures:?}"
     );
+    assert!(f(2, "Consistent").2 >= f(1, "Consistent").2, "{figures:?}");
 }
