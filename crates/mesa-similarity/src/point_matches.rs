@@ -99,7 +99,10 @@ impl PointMatchEvidence {
 
     /// `(m_ab, m_a, m_b)`: match weight between the boxes, from `box0`, into `box1`.
     pub fn masses(&self, box0: &BoxF, box1: &BoxF) -> (f32, f32, f32) {
-        let (a, b) = (self.in_box(0, box0), self.in_box(1, box1));
+        let (a, b) = (
+            self.in_box(ImageSide::First, box0),
+            self.in_box(ImageSide::Second, box1),
+        );
         (
             self.weight_of(&a.and(&b)),
             self.weight_of(&a),
@@ -112,17 +115,31 @@ impl PointMatchEvidence {
         set.iter().map(|i| self.weight[i]).sum()
     }
 
-    /// The matches that start (`side` 0) or end (`side` 1) inside `b`.
-    pub fn in_box(&self, side: usize, b: &BoxF) -> MatchSet {
-        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+    /// The match points in image `side`: the starts in image 0, the ends in image 1.
+    fn points(&self, side: ImageSide) -> &[[f32; 2]] {
+        match side {
+            ImageSide::First => &self.xy0,
+            ImageSide::Second => &self.xy1,
+        }
+    }
+
+    /// The matches whose point in image `side` lies inside `b` (graph frame of that image).
+    pub fn in_box(&self, side: ImageSide, b: &BoxF) -> MatchSet {
+        let points = self.points(side);
         MatchSet::from_fn(points.len(), |i| inside(b, &points[i]))
     }
 
-    /// The matches that start (`side` 0) or end (`side` 1) inside `b` and on one of the masks
-    /// of `mask_ids` (`hits`: which masks each match point lies on, from [`Self::mask_hits`]);
-    /// an empty `mask_ids` means the whole box.
-    pub fn in_area(&self, side: usize, b: &BoxF, mask_ids: &[usize], hits: &MaskHits) -> MatchSet {
-        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+    /// The matches whose point in image `side` lies inside `b` and on one of the masks of
+    /// `mask_ids` (`hits`: which masks each match point lies on, from [`Self::mask_hits`]); an
+    /// empty `mask_ids` means the whole box.
+    pub fn in_area(
+        &self,
+        side: ImageSide,
+        b: &BoxF,
+        mask_ids: &[usize],
+        hits: &MaskHits,
+    ) -> MatchSet {
+        let points = self.points(side);
         if mask_ids.is_empty() {
             return self.in_box(side, b);
         }
@@ -132,10 +149,10 @@ impl PointMatchEvidence {
         })
     }
 
-    /// For every match point of `side`, the masks of `pixels` holding a pixel within
+    /// For every match point in image `side`, the masks of `pixels` holding a pixel within
     /// `margin_px` of it.
-    pub fn mask_hits(&self, side: usize, pixels: &AreaPixels<'_>, margin_px: f32) -> MaskHits {
-        let points = if side == 0 { &self.xy0 } else { &self.xy1 };
+    pub fn mask_hits(&self, side: ImageSide, pixels: &AreaPixels<'_>, margin_px: f32) -> MaskHits {
+        let points = self.points(side);
         let n = pixels.masks.len();
         let per_match = points
             .iter()
@@ -150,7 +167,10 @@ impl PointMatchEvidence {
     /// Raw match-share similarity `(Sim, σ⁰, σ¹)` of an area pair with pseudo-count `kappa` and
     /// box-agreement exponent `gamma` (see the module docs; `gamma = 0`: the share alone).
     pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32, gamma: f32) -> (f32, f32, f32) {
-        let (a, b) = (self.in_box(0, box0), self.in_box(1, box1));
+        let (a, b) = (
+            self.in_box(ImageSide::First, box0),
+            self.in_box(ImageSide::Second, box1),
+        );
         self.share_of_sets(&a, &b, box0, box1, kappa, gamma)
     }
 
@@ -186,7 +206,9 @@ impl PointMatchEvidence {
     /// to the matches that link the two boxes; `None` with fewer than 3 linking matches or a
     /// degenerate fit.
     pub fn box_agreement(&self, box0: &BoxF, box1: &BoxF) -> Option<f32> {
-        let links = self.in_box(0, box0).and(&self.in_box(1, box1));
+        let links = self
+            .in_box(ImageSide::First, box0)
+            .and(&self.in_box(ImageSide::Second, box1));
         self.agreement_of_links(&links, box0, box1)
     }
 
@@ -457,7 +479,8 @@ pub struct MatchShareSimilarity {
     evidence: PointMatchEvidence,
     config: MatchShareConfig,
     name: String,
-    /// Per side: node id → the matches on that area's pixels (set by `set_area_pixels`).
+    /// Per image: node id → the matches whose point in that image lies in the area (on its
+    /// pixels once `set_area_pixels` gave them, else in its box), computed once per node.
     members: [HashMap<usize, MatchSet>; 2],
 }
 
@@ -484,20 +507,23 @@ impl MatchShareSimilarity {
     }
 
     /// Raw (uncalibrated) scores.
-    pub fn raw_scores(&self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Vec<f32> {
-        let set = |side: usize, r: &AreaImageRef| -> MatchSet {
-            match self.members[side].get(&r.node) {
-                Some(m) => m.clone(),
-                None => self.evidence.in_box(side, &r.box_in_graph),
+    pub fn raw_scores(&mut self, pairs: &[(AreaImageRef, AreaImageRef)]) -> Vec<f32> {
+        for (a, b) in pairs {
+            for r in [a, b] {
+                let evidence = &self.evidence;
+                self.members[side_index(r.side)]
+                    .entry(r.node)
+                    .or_insert_with(|| evidence.in_box(r.side, &r.box_in_graph));
             }
-        };
+        }
         pairs
             .iter()
             .map(|(a, b)| {
+                let set = |r: &AreaImageRef| &self.members[side_index(r.side)][&r.node];
                 self.evidence
                     .share_of_sets(
-                        &set(0, a),
-                        &set(1, b),
+                        set(a),
+                        set(b),
                         &a.box_in_graph,
                         &b.box_in_graph,
                         self.config.kappa,
@@ -506,6 +532,13 @@ impl MatchShareSimilarity {
                     .0
             })
             .collect()
+    }
+}
+
+fn side_index(side: ImageSide) -> usize {
+    match side {
+        ImageSide::First => 0,
+        ImageSide::Second => 1,
     }
 }
 
@@ -529,20 +562,16 @@ impl AreaSimilarity for MatchShareSimilarity {
         }
         let _span =
             tracing::info_span!("match_share_area_pixels", nodes = areas.nodes.len()).entered();
-        let s = match side {
-            ImageSide::First => 0,
-            ImageSide::Second => 1,
-        };
         let hits = self
             .evidence
-            .mask_hits(s, areas, self.config.mask_margin_px);
-        self.members[s] = areas
+            .mask_hits(side, areas, self.config.mask_margin_px);
+        self.members[side_index(side)] = areas
             .nodes
             .iter()
             .map(|n| {
                 let set = self
                     .evidence
-                    .in_area(s, &n.box_in_graph, &n.mask_ids, &hits);
+                    .in_area(side, &n.box_in_graph, &n.mask_ids, &hits);
                 (n.node, set)
             })
             .collect();
@@ -661,9 +690,9 @@ mod tests {
             nodes: &nodes,
         };
         for margin in [0.0f32, 2.0, 7.0] {
-            let hits = ev.mask_hits(0, &pixels, margin);
+            let hits = ev.mask_hits(ImageSide::First, &pixels, margin);
             for n in &nodes {
-                let set = ev.in_area(0, &n.box_in_graph, &n.mask_ids, &hits);
+                let set = ev.in_area(ImageSide::First, &n.box_in_graph, &n.mask_ids, &hits);
                 // Brute force: in the box and a mask pixel within `margin` graph-frame px.
                 let expected = MatchSet::from_fn(ev.len(), |i| {
                     let p = ev.xy0[i];
@@ -692,8 +721,12 @@ mod tests {
             }
         }
         // Node 7 with margin 0: grid points x ∈ {10, 30}, y < 100 → 2 × 5.
-        let hits = ev.mask_hits(0, &pixels, 0.0);
-        assert_eq!(ev.in_area(0, &nodes[0].box_in_graph, &[0], &hits).len(), 10);
+        let hits = ev.mask_hits(ImageSide::First, &pixels, 0.0);
+        assert_eq!(
+            ev.in_area(ImageSide::First, &nodes[0].box_in_graph, &[0], &hits)
+                .len(),
+            10
+        );
 
         // The backend uses the pixels only when asked to.
         let target = area(ImageSide::Second, 0, BoxF::new(100.0, 50.0, 200.0, 150.0));
