@@ -84,6 +84,12 @@ impl AreaPixels<'_> {
         let sy = frame.height as f32 / self.graph_frame.height as f32;
         let (cx, cy) = (p_in_graph[0] * sx, p_in_graph[1] * sy);
         let (rx, ry) = (margin_px * sx, margin_px * sy);
+        // A point farther than the margin outside the frame touches no pixel of it.
+        if !(cx + rx >= 0.0 && cx - rx < frame.width as f32)
+            || !(cy + ry >= 0.0 && cy - ry < frame.height as f32)
+        {
+            return false;
+        }
         let clamp = |v: f32, n: u32| -> Option<u32> {
             if !v.is_finite() || n == 0 {
                 return None;
@@ -171,5 +177,19 @@ mod tests {
         assert!(!pixels.mask_contains(1, [21.0, 11.0], 0.0));
         assert!(!pixels.mask_contains(0, [f32::NAN, 11.0], 0.0));
         assert!(!pixels.mask_contains(0, [500.0, 11.0], 0.0));
+        // A mask on the frame's last column: points beyond the frame do not reach it, a point
+        // within the margin of the border does.
+        let mut edge = Masks::new(frame);
+        let mut full = vec![false; frame.area()];
+        full[5 * 100 + 99] = true;
+        edge.push(Mask::from_full(frame, &full).unwrap(), None, None);
+        let pixels = AreaPixels {
+            masks: &edge,
+            ..pixels
+        };
+        assert!(pixels.mask_contains(0, [199.0, 11.0], 0.0));
+        assert!(!pixels.mask_contains(0, [260.0, 11.0], 0.0));
+        assert!(pixels.mask_contains(0, [201.0, 11.0], 2.0));
+        assert!(!pixels.mask_contains(0, [205.0, 11.0], 2.0));
     }
 }
