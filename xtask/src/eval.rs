@@ -593,13 +593,14 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 /// Mean over the pairs with ground truth and given masks of [`mesa_eval::matchable_areas`] at
-/// AOR ≥ 0.6 on the masks' boxes (image frame); `None` when no pair has both.
-fn matchable_per_pair(items: &[EvalItem]) -> Option<f64> {
-    let boxes = |path: &Path, image: &Path| -> Option<Vec<BoxF>> {
-        let size = mesa_masks::viz::load_rgb(image).ok()?.size();
+/// AOR ≥ 0.6 on the masks' boxes (image frame), and the number of pairs it is over (pairs
+/// whose masks do not load are left out); `None` when no pair has both.
+fn matchable_per_pair(items: &[EvalItem]) -> Option<(f64, usize)> {
+    // The masks resized to their image's frame (the ground truth's), boxes in image pixels.
+    let boxes = |path: &Path, image_size: Size| -> Option<Vec<BoxF>> {
         let opts = mesa_masks::LoadOptions {
-            graph_frame: Some(size),
-            expected_image_size: Some(size),
+            graph_frame: Some(image_size),
+            expected_image_size: Some(image_size),
             ..Default::default()
         };
         let loaded = mesa_masks::load(path, &opts).ok()?;
@@ -617,12 +618,17 @@ fn matchable_per_pair(items: &[EvalItem]) -> Option<f64> {
         .filter_map(|it| {
             let gt = it.gt.as_deref()?;
             let (m0, m1) = it.masks.as_ref()?;
-            let b0 = boxes(m0, &it.image0)?;
-            let b1 = boxes(m1, &it.image1)?;
+            let b0 = boxes(m0, gt.size0())?;
+            let b1 = boxes(m1, gt.size1())?;
             Some(mesa_eval::matchable_areas(gt, &b0, &b1, 0.6) as f64)
         })
         .collect();
-    (!counts.is_empty()).then(|| counts.iter().sum::<f64>() / counts.len() as f64)
+    (!counts.is_empty()).then(|| {
+        (
+            counts.iter().sum::<f64>() / counts.len() as f64,
+            counts.len(),
+        )
+    })
 }
 
 fn parse_box(v: &Value) -> Option<BoxF> {
@@ -967,11 +973,11 @@ pub fn run(args: Args) -> Result<u8> {
             runs.push(run_backend(&args, &mesa, &items, &pairs_file, &out, sim)?);
         }
         let (mut text, mut v) = table(set, &runs);
-        if let Some(per_pair) = matchable_per_pair(&items) {
+        if let Some((per_pair, pairs)) = matchable_per_pair(&items) {
             let _ = writeln!(
                 text,
-                "  matchable: {per_pair:.1} areas per pair (one-to-one pairs of the given masks' \
-                 boxes with AOR ≥ 0.6, greedy; the graph's fused areas can add more)"
+                "  matchable: {per_pair:.1} areas per pair over {pairs} pairs (one-to-one pairs of \
+                 the given masks' boxes with AOR ≥ 0.6, greedy; the graph's fused areas can add more)"
             );
             v["matchable_per_pair"] = per_pair.into();
         }
