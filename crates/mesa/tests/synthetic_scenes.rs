@@ -166,12 +166,13 @@ fn gt_similarity_gives_high_aor_on_synthetic_scenes() {
 }
 
 /// The matcher's ceiling on wide baselines (30–106° apart): the similarity is the evaluation's
-/// own AOR (an oracle no learned score can beat: 0 at AOR ≤ 0.35, 1 at AOR ≥ 0.75). With the
-/// paper's source level (1) and `both` rule the matcher finds about one area in two pairs even
-/// so; small areas seen 60° apart rarely have a counterpart whose box overlaps theirs well, and
-/// differently decomposed views rarely give the same pair in both directions. Larger source
-/// areas (level 2 and 3) and the `consistent` rule find several per pair at high AMP. No
-/// similarity can make the matcher do better than these figures on these scenes.
+/// own AOR ramped from 0 at AOR ≤ 0.35 to 1 at AOR ≥ 0.75 (an oracle: every score says exactly
+/// how well the two boxes overlap). With the paper's source level (1) and `both` rule the
+/// matcher finds about one area in two pairs even so; small areas seen 60° apart rarely have a
+/// counterpart whose box overlaps theirs well, and differently decomposed views rarely give the
+/// same pair in both directions. Larger source areas (level 2 and 3) and the `consistent` rule
+/// find several per pair at high AMP. A learned similarity, which only estimates that overlap,
+/// is not expected to beat these figures on these scenes.
 #[test]
 fn oracle_similarity_bounds_the_matcher_on_wide_scenes() {
     let seeds = 0..20u64;
