@@ -832,6 +832,18 @@ mod tests {
                 "{gamma}"
             );
         }
+        for margin in [f32::NAN, -1.0, 100.0] {
+            let bad = MatchShareConfig {
+                mask_margin_px: margin,
+                ..MatchShareConfig::default()
+            };
+            let e = MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue");
+            assert!(
+                e.as_ref()
+                    .is_err_and(|e| e.to_string().contains("mask_margin_px")),
+                "{margin}"
+            );
+        }
     }
 
     #[test]
