@@ -820,28 +820,31 @@ mod tests {
         assert!(
             MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue").is_err()
         );
+        let d = MatchShareConfig::default();
+        let mut bad_fields = Vec::new();
         for gamma in [f32::NAN, -0.5] {
-            let bad = MatchShareConfig {
-                box_consistency: gamma,
-                ..MatchShareConfig::default()
-            };
-            let e = MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue");
-            assert!(
-                e.as_ref()
-                    .is_err_and(|e| e.to_string().contains("box_consistency")),
-                "{gamma}"
-            );
+            bad_fields.push((
+                MatchShareConfig {
+                    box_consistency: gamma,
+                    ..d
+                },
+                "box_consistency",
+            ));
         }
         for margin in [f32::NAN, -1.0, 100.0] {
-            let bad = MatchShareConfig {
-                mask_margin_px: margin,
-                ..MatchShareConfig::default()
-            };
+            bad_fields.push((
+                MatchShareConfig {
+                    mask_margin_px: margin,
+                    ..d
+                },
+                "mask_margin_px",
+            ));
+        }
+        for (bad, field) in bad_fields {
             let e = MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue");
             assert!(
-                e.as_ref()
-                    .is_err_and(|e| e.to_string().contains("mask_margin_px")),
-                "{margin}"
+                e.as_ref().is_err_and(|e| e.to_string().contains(field)),
+                "{bad:?}"
             );
         }
     }
