@@ -370,164 +370,38 @@ fn nonsense_option_values_are_refused_with_their_bounds() {
     let d = dir("values");
     let out = d.join("o.json");
     let out = out.to_str().unwrap();
-    let cases: Vec<(Vec<&str>, &str)> = vec![
-        (
-            vec!["match", "a.png", "b.png", "--out", out, "--top-k", "0"],
-            "1..=16384",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--top-k",
-                "100000000",
-            ],
-            "1..=16384",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--global-collect",
-                "nan",
-            ],
-            "[0, 1]",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--global-collect",
-                "2",
-            ],
-            "[0, 1]",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--box-consistency",
-                "-1",
-            ],
-            "[0, 10]",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--gate-coverage",
-                "inf",
-            ],
-            "[0, 1]",
-        ),
-        (
-            vec!["match", "a.png", "b.png", "--out", out, "--kappa", "nan"],
-            "[0, 1000000]",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--evidence-ransac",
-                "-3",
-            ],
-            "[0, 100]",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--wide-source-level",
-                "4",
-            ],
-            "0..=3",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--head-top-k",
-                "99999999",
-            ],
-            "0..=65536",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--evidence-top-k",
-                "0",
-            ],
-            "1..=16384",
-        ),
-        (
-            vec![
-                "match",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--sam-points-per-side",
-                "100000",
-            ],
-            "1..=128",
-        ),
-        (
-            vec!["points", "a.png", "b.png", "--out", out, "--top-k", "0"],
-            "1..=16384",
-        ),
-        (
-            vec![
-                "points",
-                "a.png",
-                "b.png",
-                "--out",
-                out,
-                "--min-cossim",
-                "nan",
-            ],
-            "[-1, 1]",
-        ),
-        (
-            vec!["features", "a.png", "--out", out, "--top-k", "1000000"],
-            "1..=16384",
-        ),
-        (
-            vec!["features", "a.png", "--out", out, "--threads", "0"],
-            "1..=1024",
-        ),
+    // (command, flag, value, the bound the refusal names)
+    let cases = [
+        ("match", "--top-k", "0", "1..=16384"),
+        ("match", "--top-k", "100000000", "1..=16384"),
+        ("match", "--global-collect", "nan", "[0, 1]"),
+        ("match", "--global-collect", "2", "[0, 1]"),
+        ("match", "--box-consistency", "-1", "[0, 10]"),
+        ("match", "--gate-coverage", "inf", "[0, 1]"),
+        ("match", "--kappa", "nan", "[0, 1000000]"),
+        ("match", "--evidence-ransac", "-3", "[0, 100]"),
+        ("match", "--wide-source-level", "4", "0..=3"),
+        ("match", "--head-top-k", "99999999", "0..=65536"),
+        ("match", "--evidence-top-k", "0", "1..=16384"),
+        ("match", "--sam-points-per-side", "100000", "1..=128"),
+        ("points", "--top-k", "0", "1..=16384"),
+        ("points", "--min-cossim", "nan", "[-1, 1]"),
+        ("features", "--top-k", "1000000", "1..=16384"),
+        ("features", "--threads", "0", "1..=1024"),
     ];
-    for (args, needle) in cases {
-        let o = mesa().args(&args).output().unwrap();
-        let flag = args[args.len() - 2];
-        assert_refused(&o, &[flag, needle]);
+    for (command, flag, value, bound) in cases {
+        let images: &[&str] = if command == "features" {
+            &["a.png"]
+        } else {
+            &["a.png", "b.png"]
+        };
+        let o = mesa()
+            .arg(command)
+            .args(images)
+            .args(["--out", out, flag, value])
+            .output()
+            .unwrap();
+        assert_refused(&o, &[flag, bound]);
     }
     // The bounds are in the help.
     let o = mesa().args(["match", "--help"]).output().unwrap();
