@@ -85,9 +85,11 @@ impl AreaPixels<'_> {
         let (cx, cy) = (p_in_graph[0] * sx, p_in_graph[1] * sy);
         let (rx, ry) = (margin_px * sx, margin_px * sy);
         // A point farther than the margin outside the frame touches no pixel of it.
-        if !(cx + rx >= 0.0 && cx - rx < frame.width as f32)
-            || !(cy + ry >= 0.0 && cy - ry < frame.height as f32)
-        {
+        let reaches_frame = cx + rx >= 0.0
+            && cx - rx < frame.width as f32
+            && cy + ry >= 0.0
+            && cy - ry < frame.height as f32;
+        if !reaches_frame {
             return false;
         }
         let clamp = |v: f32, n: u32| -> Option<u32> {
