@@ -1,12 +1,16 @@
-//! `cargo xtask bench match`: stage timings of `mesa match` on one 640×480 pair with given masks.
+//! `cargo xtask bench match`: stage timings of `mesa match` on 640×480 pairs with given masks.
 //!
-//! The pair is frames 1 and 2 of `$MESA_DATA_DIR/rgbd-kinect` when present, else a rendered
-//! synthetic 640×480 pair. Masks are made once with the built-in segmenter (`mesa segment`) and
-//! passed as files, so segmentation is not part of the timed pipeline (it is timed separately, as
-//! its own line). Every configuration runs `--repeats` times as a fresh `mesa match` process; the
-//! figures are the medians of the per-stage times the pipeline records in its JSON `stats`
-//! (model loading and process start are excluded). Torch runs with its default threads (2 on the
-//! 2-core reference machine).
+//! Two pairs. The narrow one is frames 1 and 2 of `$MESA_DATA_DIR/rgbd-kinect` when present,
+//! else a rendered synthetic 640×480 pair (medium viewpoint); every configuration runs on it.
+//! The wide one is the first `$MESA_DATA_DIR/scannet-wide` pair resized to 640×480, else a
+//! rendered wide-viewpoint pair; the default backend (`auto`) and `learned` run on it, so the
+//! cost of `auto`'s second attempt (the LighterGlue pass included) is measured where it fires.
+//! Masks are made once with the built-in segmenter (`mesa segment`) and passed as files, so
+//! segmentation is not part of the timed pipeline (it is timed separately, as its own line).
+//! Every configuration runs `--repeats` times as a fresh `mesa match` process; the figures are
+//! the medians of the per-stage times the pipeline records in its JSON `stats` (model loading
+//! and process start are excluded). Torch runs with its default threads (2 on the 2-core
+//! reference machine).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -38,11 +42,15 @@ struct Config {
 
 const CONFIGS: &[Config] = &[
     Config {
+        name: "auto (default: learned, then the wide attempt)",
+        args: &["--similarity", "auto"],
+    },
+    Config {
         name: "coverage, shared map",
         args: &["--similarity", "coverage", "--features", "shared-map"],
     },
     Config {
-        name: "learned, shared map (default cascade)",
+        name: "learned, shared map (gate + top-k cascade)",
         args: &["--similarity", "learned", "--features", "shared-map"],
     },
     Config {
@@ -81,12 +89,16 @@ const CONFIGS: &[Config] = &[
     },
 ];
 
+/// The configurations timed on the wide pair (the first is the default).
+const WIDE_CONFIGS: &[usize] = &[0, 2];
+
 const STAGES: &[&str] = &[
     "graphs",
     "similarity_prepare",
     "similarity",
     "cuts",
     "refinement",
+    "first_attempt",
     "total",
 ];
 
@@ -103,37 +115,91 @@ fn median(mut v: Vec<f64>) -> f64 {
     }
 }
 
-/// The two images of the benchmark pair (writes a synthetic pair when no real data is present).
-fn bench_pair(args: &Args) -> Result<(String, PathBuf, PathBuf)> {
-    let root = args
-        .root
+/// One benchmark pair: its description and its two images.
+struct BenchPair {
+    name: String,
+    images: [PathBuf; 2],
+}
+
+/// The real data folder (`--root`, else `$MESA_DATA_DIR`).
+fn data_root(args: &Args) -> Option<PathBuf> {
+    args.root
         .clone()
-        .or_else(|| std::env::var_os("MESA_DATA_DIR").map(PathBuf::from));
-    if let Some(root) = root {
+        .or_else(|| std::env::var_os("MESA_DATA_DIR").map(PathBuf::from))
+}
+
+/// Renders synthetic pair `seed` at 640×480 into `<out>/<folder>`.
+fn synthetic_pair(
+    args: &Args,
+    viewpoint: mesa_synth::Viewpoint,
+    seed: u64,
+    folder: &str,
+) -> Result<[PathBuf; 2]> {
+    let mut params = mesa_synth::PairParams::new(viewpoint);
+    params.size = mesa_synth::Size::new(640, 480);
+    let pair = mesa_synth::generate_pair(seed, &params)?;
+    let views = pair.render(&mesa_synth::PhotoSet::default());
+    let dir = args.out.join(folder);
+    std::fs::create_dir_all(&dir)?;
+    let paths = [dir.join("view0.png"), dir.join("view1.png")];
+    for (view, p) in views.iter().zip(&paths) {
+        mesa_synth::io::write_rgb_png(p, &view.colour)?;
+    }
+    Ok(paths)
+}
+
+/// The narrow pair: rgbd-kinect frames 1-2, else a rendered medium-viewpoint pair.
+fn narrow_pair(args: &Args) -> Result<BenchPair> {
+    if let Some(root) = data_root(args) {
         let c = root.join("rgbd-kinect").join("color");
         let (a, b) = (c.join("1.png"), c.join("2.png"));
         if a.exists() && b.exists() {
-            return Ok(("rgbd-kinect frames 1-2 (640x480)".into(), a, b));
+            return Ok(BenchPair {
+                name: "rgbd-kinect frames 1-2 (640x480)".into(),
+                images: [a, b],
+            });
         }
     }
     println!("bench match: no $MESA_DATA_DIR/rgbd-kinect, using a rendered synthetic pair");
-    let mut params = mesa_synth::PairParams::new(mesa_synth::Viewpoint::Medium);
-    params.size = mesa_synth::Size::new(640, 480);
-    let pair = mesa_synth::generate_pair(3, &params)?;
-    let views = pair.render(&mesa_synth::PhotoSet::default());
-    let dir = args.out.join("synthetic");
-    std::fs::create_dir_all(&dir)?;
-    let mut out = Vec::new();
-    for (v, view) in views.iter().enumerate() {
-        let p = dir.join(format!("view{v}.png"));
-        mesa_synth::io::write_rgb_png(&p, &view.colour)?;
-        out.push(p);
+    Ok(BenchPair {
+        name: "synthetic seed 3 (640x480)".into(),
+        images: synthetic_pair(args, mesa_synth::Viewpoint::Medium, 3, "synthetic")?,
+    })
+}
+
+/// The wide pair: the first scannet-wide pair resized to 640×480, else a rendered wide pair.
+fn wide_pair(args: &Args) -> Result<BenchPair> {
+    if let Some(root) = data_root(args) {
+        let dir = root.join("scannet-wide");
+        let names = ["scene0711_00_frame-001680", "scene0711_00_frame-001995"];
+        let sources = names.map(|n| dir.join(format!("{n}.jpg")));
+        if sources.iter().all(|p| p.exists()) {
+            let out = args.out.join("wide");
+            std::fs::create_dir_all(&out)?;
+            let mut images = Vec::new();
+            for (src, n) in sources.iter().zip(names) {
+                let img = mesa::load_rgb(src)?;
+                let p = out.join(format!("{n}.png"));
+                mesa::save_png(
+                    &p,
+                    &mesa::resize_bilinear(&img, mesa_core::Size::new(640, 480)),
+                )?;
+                images.push(p);
+            }
+            let [a, b]: [PathBuf; 2] = images
+                .try_into()
+                .map_err(|_| anyhow::anyhow!("two images expected"))?;
+            return Ok(BenchPair {
+                name: "scannet-wide scene0711 1680-1995 (resized to 640x480)".into(),
+                images: [a, b],
+            });
+        }
     }
-    Ok((
-        "synthetic seed 3 (640x480)".into(),
-        out[0].clone(),
-        out[1].clone(),
-    ))
+    println!("bench match: no $MESA_DATA_DIR/scannet-wide, using a rendered wide pair");
+    Ok(BenchPair {
+        name: "synthetic wide seed 3 (640x480)".into(),
+        images: synthetic_pair(args, mesa_synth::Viewpoint::Wide, 3, "synthetic-wide")?,
+    })
 }
 
 fn run_mesa(mesa: &Path, args: &[&std::ffi::OsStr]) -> Result<()> {
@@ -159,23 +225,21 @@ fn mask_count(path: &Path) -> Result<usize> {
         .map_or(0, |a| a.len()))
 }
 
-/// Runs the benchmark; returns the process exit code.
-pub fn run(args: Args) -> Result<u8> {
-    if !setup::is_complete() {
-        println!("bench match: running setup first");
-        setup::ensure(&setup::Args::default())?;
-    }
-    let mesa = paths::build_mesa(false)?;
-    std::fs::create_dir_all(&args.out)?;
-    let (pair_name, image0, image1) = bench_pair(&args)?;
+/// Printed width of a stage's column (at least 12, two more than its name).
+fn column_width(stage: &str) -> usize {
+    (stage.len() + 2).max(12)
+}
 
-    // Masks once, with the built-in segmenter; its time is measured on its own.
-    let mut seg_ms = Vec::new();
-    let masks = [args.out.join("masks0.json"), args.out.join("masks1.json")];
-    for (img, m) in [&image0, &image1].into_iter().zip(&masks) {
+/// Segments both images of `pair` with the built-in segmenter; returns the mask files and the
+/// segmentation time per image (ms).
+fn segment_pair(mesa: &Path, pair: &BenchPair, dir: &Path) -> Result<([PathBuf; 2], [f64; 2])> {
+    std::fs::create_dir_all(dir)?;
+    let masks = [dir.join("masks0.json"), dir.join("masks1.json")];
+    let mut seg_ms = [0.0; 2];
+    for ((img, m), ms) in pair.images.iter().zip(&masks).zip(&mut seg_ms) {
         let t = std::time::Instant::now();
         run_mesa(
-            &mesa,
+            mesa,
             &[
                 "segment".as_ref(),
                 "--segmenter".as_ref(),
@@ -185,35 +249,50 @@ pub fn run(args: Args) -> Result<u8> {
                 m.as_os_str(),
             ],
         )?;
-        seg_ms.push(t.elapsed().as_secs_f64() * 1e3);
+        *ms = t.elapsed().as_secs_f64() * 1e3;
     }
+    Ok((masks, seg_ms))
+}
+
+/// Times `configs` on `pair`; prints one row per configuration and returns the rows.
+fn time_pair(
+    mesa: &Path,
+    args: &Args,
+    pair: &BenchPair,
+    label: &str,
+    configs: &[&Config],
+) -> Result<serde_json::Map<String, Value>> {
+    let dir = args.out.join(label);
+    let (masks, seg_ms) = segment_pair(mesa, pair, &dir)?;
     println!(
-        "pair: {pair_name}; masks per image {} / {} (built-in segmenter, {:.0} + {:.0} ms per \
+        "\n{label} pair: {}; masks per image {} / {} (built-in segmenter, {:.0} + {:.0} ms per \
          image as a process, not in the totals below); {} runs per configuration, medians",
+        pair.name,
         mask_count(&masks[0])?,
         mask_count(&masks[1])?,
         seg_ms[0],
         seg_ms[1],
         args.repeats
     );
-    print!("{:<48}", "configuration");
+    let name_width = configs.iter().map(|c| c.name.len()).max().unwrap_or(0) + 2;
+    print!("{:<name_width$}", "configuration");
     for s in STAGES {
-        print!("{s:>12}");
+        print!("{s:>w$}", w = column_width(s));
     }
     println!("{:>9}{:>8}{:>8}", "calls", "pruned", "matches");
     let mut summary = serde_json::Map::new();
-    for config in CONFIGS {
+    for config in configs {
         let mut stages: std::collections::BTreeMap<&str, Vec<f64>> = Default::default();
         let (mut calls, mut pruned, mut matches) = (0.0, 0.0, 0usize);
         for r in 0..args.repeats.max(1) {
-            let out = args.out.join(format!(
+            let out = dir.join(format!(
                 "{}_{r}.json",
-                config.name.replace([',', ' ', '(', ')'], "_")
+                config.name.replace([',', ' ', '(', ')', ':'], "_")
             ));
             let mut a: Vec<&std::ffi::OsStr> = vec![
                 "match".as_ref(),
-                image0.as_os_str(),
-                image1.as_os_str(),
+                pair.images[0].as_os_str(),
+                pair.images[1].as_os_str(),
                 "--masks0".as_ref(),
                 masks[0].as_os_str(),
                 "--masks1".as_ref(),
@@ -222,22 +301,23 @@ pub fn run(args: Args) -> Result<u8> {
                 out.as_os_str(),
             ];
             a.extend(config.args.iter().map(std::ffi::OsStr::new));
-            run_mesa(&mesa, &a)?;
+            run_mesa(mesa, &a)?;
             let file = mesa::MatchFile::load(&out)?;
             for s in STAGES {
-                if let Some(ms) = file.stats.timings_ms.get(*s) {
-                    stages.entry(*s).or_default().push(*ms);
-                }
+                stages
+                    .entry(*s)
+                    .or_default()
+                    .push(file.stats.timings_ms.get(*s).copied().unwrap_or(0.0));
             }
             calls = file.stats.similarity_calls as f64;
             pruned = file.stats.pruned as f64;
             matches = file.matches.len();
         }
-        print!("{:<48}", config.name);
+        print!("{:<name_width$}", config.name);
         let mut row = serde_json::Map::new();
         for s in STAGES {
             let m = median(stages.remove(*s).unwrap_or_default());
-            print!("{m:>12.1}");
+            print!("{m:>w$.1}", w = column_width(s));
             row.insert(format!("{s}_ms"), m.into());
         }
         let share = if calls + pruned > 0.0 {
@@ -251,15 +331,35 @@ pub fn run(args: Args) -> Result<u8> {
         row.insert("matches".into(), matches.into());
         summary.insert(config.name.into(), Value::Object(row));
     }
+    Ok(summary)
+}
+
+/// Runs the benchmark; returns the process exit code.
+pub fn run(args: Args) -> Result<u8> {
+    if !setup::is_complete() {
+        println!("bench match: running setup first");
+        setup::ensure(&setup::Args::default())?;
+    }
+    let mesa = paths::build_mesa(false)?;
+    std::fs::create_dir_all(&args.out)?;
+    let narrow = narrow_pair(&args)?;
+    let wide = wide_pair(&args)?;
+    let all: Vec<&Config> = CONFIGS.iter().collect();
+    let wide_configs: Vec<&Config> = WIDE_CONFIGS.iter().map(|&i| &CONFIGS[i]).collect();
+    let narrow_rows = time_pair(&mesa, &args, &narrow, "narrow", &all)?;
+    let wide_rows = time_pair(&mesa, &args, &wide, "wide", &wide_configs)?;
     let path = args.out.join("summary.json");
     std::fs::write(
         &path,
-        serde_json::to_string_pretty(&serde_json::json!({"pair": pair_name, "runs": summary}))?
-            + "\n",
+        serde_json::to_string_pretty(&serde_json::json!({
+            "narrow": {"pair": narrow.name, "runs": narrow_rows},
+            "wide": {"pair": wide.name, "runs": wide_rows},
+        }))? + "\n",
     )?;
     println!(
         "graph stages (AG build + cuts + refinement) are the `graphs`, `cuts` and `refinement` \
-         columns; wrote {}",
+         columns; `first_attempt` is the time of auto's first (learned) attempt on a pair its \
+         second attempt answered, part of `total`; wrote {}",
         path.display()
     );
     Ok(0)

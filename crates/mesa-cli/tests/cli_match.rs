@@ -5,7 +5,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{mesa, synthetic_pair, weights_present};
+use common::{mesa, synthetic_pair, synthetic_pair_with, weights_present};
 
 fn dir(name: &str) -> PathBuf {
     common::dir("cli_match", name)
@@ -154,6 +154,66 @@ fn lighterglue_and_combined_similarities_find_areas() {
             assert!((0.0..=1.0).contains(&s), "{name}: similarity {s}");
         }
     }
+}
+
+/// The default backend is `auto` (the shipped card's `best_backend`): on a pair where `learned`
+/// finds matches it returns exactly them (`auto:learned`); on a wide pair where `learned` finds
+/// none its second attempt (LighterGlue evidence, `consistent`, larger sources) answers
+/// (`auto:combined`).
+#[test]
+fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
+    if !weights_present() {
+        return;
+    }
+    let lg = mesa_lightglue::resolve_weights_path(None);
+    if !lg.exists() {
+        eprintln!("SKIPPED: LighterGlue weights {} missing", lg.display());
+        return;
+    }
+    let d = dir("default_auto");
+    let [v0, v1, m0, m1] = synthetic_pair(&d);
+    let learned = match_json(
+        &d,
+        "learned",
+        (&v0, &v1),
+        (&m0, &m1),
+        &["--similarity", "learned"],
+    );
+    let default = match_json(&d, "default", (&v0, &v1), (&m0, &m1), &[]);
+    assert!(!learned["matches"].as_array().unwrap().is_empty());
+    assert_eq!(default["similarity"], "auto:learned");
+    assert_eq!(boxes(&default, false), boxes(&learned, false));
+
+    // Wide pairs: the first seeds where `learned` finds nothing must be answered by the second
+    // attempt.
+    let mut answered = 0;
+    for seed in 0..3 {
+        let w = d.join(format!("wide{seed}"));
+        let [v0, v1, m0, m1] = synthetic_pair_with(&w, seed, mesa_synth::Viewpoint::Wide);
+        let learned = match_json(
+            &w,
+            "learned",
+            (&v0, &v1),
+            (&m0, &m1),
+            &["--similarity", "learned"],
+        );
+        let default = match_json(&w, "default", (&v0, &v1), (&m0, &m1), &[]);
+        if learned["matches"].as_array().unwrap().is_empty() {
+            assert_eq!(default["similarity"], "auto:combined", "seed {seed}");
+            answered += usize::from(!default["matches"].as_array().unwrap().is_empty());
+        } else {
+            assert_eq!(default["similarity"], "auto:learned", "seed {seed}");
+            assert_eq!(
+                boxes(&default, false),
+                boxes(&learned, false),
+                "seed {seed}"
+            );
+        }
+    }
+    assert!(
+        answered > 0,
+        "no wide pair answered by auto's second attempt"
+    );
 }
 
 /// `--points --matcher torchscript:PATH` runs a TorchScript module inside every area crop (here

@@ -40,11 +40,18 @@ pub fn weights_present() -> bool {
 /// `view0.png`, `view1.png`, `masks0.json`, `masks1.json`; returns those paths in that order.
 #[cfg(feature = "torch")]
 pub fn synthetic_pair(d: &std::path::Path) -> [PathBuf; 4] {
-    let pair = mesa_synth::generate_pair(
-        3,
-        &mesa_synth::PairParams::new(mesa_synth::Viewpoint::Small),
-    )
-    .unwrap();
+    synthetic_pair_with(d, 3, mesa_synth::Viewpoint::Small)
+}
+
+/// [`synthetic_pair`] for any seed and viewpoint change.
+#[cfg(feature = "torch")]
+pub fn synthetic_pair_with(
+    d: &std::path::Path,
+    seed: u64,
+    viewpoint: mesa_synth::Viewpoint,
+) -> [PathBuf; 4] {
+    std::fs::create_dir_all(d).unwrap();
+    let pair = mesa_synth::generate_pair(seed, &mesa_synth::PairParams::new(viewpoint)).unwrap();
     let views = pair.render(&mesa_synth::PhotoSet::default());
     let paths = [
         d.join("view0.png"),
