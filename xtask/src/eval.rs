@@ -48,8 +48,8 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Similarity backends to evaluate (each one `mesa batch` run; `none`: only the plain point
-    /// matchers).
-    #[arg(long, num_args = 1.., default_values_t = ["coverage".to_string(), "learned".to_string()])]
+    /// matchers). Default: the shipped default `auto` and its first attempt `learned` alone.
+    #[arg(long, num_args = 1.., default_values_t = ["auto".to_string(), "learned".to_string()])]
     pub similarity: Vec<String>,
     /// Feature mode passed to `mesa` (shared-map or per-area).
     #[arg(long, default_value = "shared-map")]
