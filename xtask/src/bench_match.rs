@@ -176,22 +176,17 @@ fn wide_pair(args: &Args) -> Result<BenchPair> {
         if sources.iter().all(|p| p.exists()) {
             let out = args.out.join("wide");
             std::fs::create_dir_all(&out)?;
-            let mut images = Vec::new();
-            for (src, n) in sources.iter().zip(names) {
+            let images = names.map(|n| out.join(format!("{n}.png")));
+            for (src, p) in sources.iter().zip(&images) {
                 let img = mesa::load_rgb(src)?;
-                let p = out.join(format!("{n}.png"));
                 mesa::save_png(
-                    &p,
+                    p,
                     &mesa::resize_bilinear(&img, mesa_core::Size::new(640, 480)),
                 )?;
-                images.push(p);
             }
-            let [a, b]: [PathBuf; 2] = images
-                .try_into()
-                .map_err(|_| anyhow::anyhow!("two images expected"))?;
             return Ok(BenchPair {
                 name: "scannet-wide scene0711 1680-1995 (resized to 640x480)".into(),
-                images: [a, b],
+                images,
             });
         }
     }

@@ -5,7 +5,9 @@
 use std::path::{Path, PathBuf};
 
 mod common;
-use common::{mesa, synthetic_pair, synthetic_pair_with, weights_present};
+use common::{
+    lighterglue_weights_present, mesa, synthetic_pair, synthetic_pair_with, weights_present,
+};
 
 fn dir(name: &str) -> PathBuf {
     common::dir("cli_match", name)
@@ -128,12 +130,7 @@ fn ablation_switches_change_behaviour_in_the_expected_direction() {
 /// every match in [0, 1].
 #[test]
 fn lighterglue_and_combined_similarities_find_areas() {
-    if !weights_present() {
-        return;
-    }
-    let lg = mesa_lightglue::resolve_weights_path(None);
-    if !lg.exists() {
-        eprintln!("SKIPPED: LighterGlue weights {} missing", lg.display());
+    if !weights_present() || !lighterglue_weights_present() {
         return;
     }
     let d = dir("lighterglue");
@@ -162,12 +159,7 @@ fn lighterglue_and_combined_similarities_find_areas() {
 /// (`auto:combined`).
 #[test]
 fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
-    if !weights_present() {
-        return;
-    }
-    let lg = mesa_lightglue::resolve_weights_path(None);
-    if !lg.exists() {
-        eprintln!("SKIPPED: LighterGlue weights {} missing", lg.display());
+    if !weights_present() || !lighterglue_weights_present() {
         return;
     }
     let d = dir("default_auto");

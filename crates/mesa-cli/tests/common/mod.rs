@@ -36,6 +36,16 @@ pub fn weights_present() -> bool {
     p.exists()
 }
 
+/// Whether the LighterGlue weights are installed (prints a skip message when not).
+#[cfg(feature = "torch")]
+pub fn lighterglue_weights_present() -> bool {
+    let p = mesa_lightglue::resolve_weights_path(None);
+    if !p.exists() {
+        eprintln!("SKIPPED: LighterGlue weights {} missing", p.display());
+    }
+    p.exists()
+}
+
 /// Renders synthetic pair 3 (small viewpoint change) with its exact masks into `d` as
 /// `view0.png`, `view1.png`, `masks0.json`, `masks1.json`; returns those paths in that order.
 #[cfg(feature = "torch")]
