@@ -11,16 +11,86 @@ use mesa_tch::WeightStore;
 
 /// Dimension of the XFeat descriptors LighterGlue takes (`input_dim`).
 pub const INPUT_DIM: i64 = 64;
-/// Width of the transformer (`descriptor_dim`).
+/// Width of LighterGlue's transformer (`descriptor_dim`).
 pub const DESCRIPTOR_DIM: i64 = 96;
-/// Number of transformer layers (`n_layers`).
+/// Number of LighterGlue's transformer layers (`n_layers`).
 pub const N_LAYERS: usize = 6;
-/// Number of attention heads (`num_heads`).
+/// Number of LighterGlue's attention heads (`num_heads`).
 pub const NUM_HEADS: i64 = 1;
-/// Per-head width.
-pub const HEAD_DIM: i64 = DESCRIPTOR_DIM / NUM_HEADS;
 /// Epsilon of `nn.LayerNorm`.
 const LAYER_NORM_EPS: f64 = 1e-5;
+
+/// The shape of a LightGlue network, read from its checkpoint ([`Arch::from_weights`]):
+/// LighterGlue for XFeat is 64 → 96, 6 layers, 1 head; LightGlue for ALIKED 128 → 256,
+/// 9 layers, 4 heads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Arch {
+    /// Dimension of the input descriptors (`input_dim`).
+    pub input_dim: i64,
+    /// Width of the transformer (`descriptor_dim`).
+    pub descriptor_dim: i64,
+    /// Number of transformer layers (`n_layers`).
+    pub n_layers: usize,
+    /// Number of attention heads (`num_heads`).
+    pub num_heads: i64,
+}
+
+impl Arch {
+    /// LighterGlue's shape.
+    pub const LIGHTERGLUE: Arch = Arch {
+        input_dim: INPUT_DIM,
+        descriptor_dim: DESCRIPTOR_DIM,
+        n_layers: N_LAYERS,
+        num_heads: NUM_HEADS,
+    };
+
+    /// Per-head width.
+    pub fn head_dim(&self) -> i64 {
+        self.descriptor_dim / self.num_heads
+    }
+
+    /// The shape of the network whose weights `ws` holds: the width from the first
+    /// self-attention's `Wqkv` (`3d × d`), the input dimension from `input_proj` (identity
+    /// when absent), the head width from the positional encoding (`Wr`: `head_dim/2 × 2`), the
+    /// layer count from the `transformers.{i}` entries.
+    pub fn from_weights(ws: &WeightStore) -> Result<Self, LightGlueError> {
+        let shape = |name: &str| -> Result<Vec<i64>, LightGlueError> {
+            ws.shape(name)
+                .ok_or_else(|| LightGlueError::Weights(ws.missing(name)))
+        };
+        let qkv = shape("transformers.0.self_attn.Wqkv.weight")?;
+        let wr = shape("posenc.Wr.weight")?;
+        let bad = |what: String| LightGlueError::Weights(ws.malformed(&what));
+        if qkv.len() != 2 || qkv[0] != 3 * qkv[1] || qkv[1] < 1 {
+            return Err(bad(format!(
+                "transformers.0.self_attn.Wqkv.weight has shape {qkv:?}, not (3d, d)"
+            )));
+        }
+        let d = qkv[1];
+        if wr.len() != 2 || wr[1] != 2 || wr[0] < 1 || d % (2 * wr[0]) != 0 {
+            return Err(bad(format!("posenc.Wr.weight has shape {wr:?}, not (head_dim / 2, 2) with head_dim dividing {d}")));
+        }
+        let head_dim = 2 * wr[0];
+        let input_dim = match ws.shape("input_proj.weight") {
+            Some(s) if s.len() == 2 && s[0] == d => s[1],
+            Some(s) => {
+                return Err(bad(format!(
+                    "input_proj.weight has shape {s:?}, not ({d}, input_dim)"
+                )))
+            }
+            None => d,
+        };
+        let n_layers = (0..)
+            .take_while(|i| ws.contains(&format!("transformers.{i}.self_attn.Wqkv.weight")))
+            .count();
+        Ok(Self {
+            input_dim,
+            descriptor_dim: d,
+            n_layers,
+            num_heads: d / head_dim,
+        })
+    }
+}
 
 /// How attention is evaluated.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -97,7 +167,7 @@ impl Ffn {
 }
 
 /// Rotary embedding of a set of keypoints: `cos` and `sin` of the learnable Fourier features,
-/// each repeated twice along the last dimension, `(1, 1, N, HEAD_DIM)` (kornia's `encoding[0]`
+/// each repeated twice along the last dimension, `(1, 1, N, head_dim)` (kornia's `encoding[0]`
 /// and `encoding[1]`).
 #[derive(Debug)]
 pub(crate) struct Rotary {
@@ -129,16 +199,16 @@ pub(crate) fn rotate_half(x: &Tensor) -> Result<Tensor, LightGlueError> {
     Ok(Tensor::f_stack(&[x2.f_neg()?, x1], -1)?.f_flatten(-2, -1)?)
 }
 
-/// `LearnableFourierPositionalEncoding` (no bias, `Wr: 2 → HEAD_DIM / 2`).
+/// `LearnableFourierPositionalEncoding` (no bias, `Wr: 2 → head_dim / 2`).
 #[derive(Debug)]
 pub(crate) struct PositionalEncoding {
     wr: Tensor,
 }
 
 impl PositionalEncoding {
-    fn load(ws: &WeightStore) -> Result<Self, LightGlueError> {
+    fn load(ws: &WeightStore, arch: Arch) -> Result<Self, LightGlueError> {
         Ok(Self {
-            wr: ws.get("posenc.Wr.weight", &[HEAD_DIM / 2, 2])?,
+            wr: ws.get("posenc.Wr.weight", &[arch.head_dim() / 2, 2])?,
         })
     }
 
@@ -190,15 +260,17 @@ fn sdpa(q: &Tensor, k: &Tensor, v: &Tensor, path: AttentionPath) -> Result<Tenso
 /// on `[x, message]`, added to `x`.
 #[derive(Debug)]
 struct SelfBlock {
+    heads: i64,
     wqkv: Linear,
     out_proj: Linear,
     ffn: Ffn,
 }
 
 impl SelfBlock {
-    fn load(ws: &WeightStore, name: &str) -> Result<Self, LightGlueError> {
-        let d = DESCRIPTOR_DIM;
+    fn load(ws: &WeightStore, name: &str, arch: Arch) -> Result<Self, LightGlueError> {
+        let d = arch.descriptor_dim;
         Ok(Self {
+            heads: arch.num_heads,
             wqkv: Linear::load(ws, &format!("{name}.Wqkv"), 3 * d, d, true)?,
             out_proj: Linear::load(ws, &format!("{name}.out_proj"), d, d, true)?,
             ffn: Ffn::load(ws, &format!("{name}.ffn"), d)?,
@@ -215,7 +287,7 @@ impl SelfBlock {
         let qkv = self
             .wqkv
             .forward(x)?
-            .f_unflatten(-1, [NUM_HEADS, -1, 3])?
+            .f_unflatten(-1, [self.heads, -1, 3])?
             .f_transpose(1, 2)?;
         let q = encoding.apply(&qkv.f_select(-1, 0)?)?;
         let k = encoding.apply(&qkv.f_select(-1, 1)?)?;
@@ -232,6 +304,8 @@ impl SelfBlock {
 /// `CrossBlock`: bidirectional cross-attention with one shared query/key projection.
 #[derive(Debug)]
 struct CrossBlock {
+    heads: i64,
+    head_dim: i64,
     to_qk: Linear,
     to_v: Linear,
     to_out: Linear,
@@ -239,9 +313,11 @@ struct CrossBlock {
 }
 
 impl CrossBlock {
-    fn load(ws: &WeightStore, name: &str) -> Result<Self, LightGlueError> {
-        let d = DESCRIPTOR_DIM;
+    fn load(ws: &WeightStore, name: &str, arch: Arch) -> Result<Self, LightGlueError> {
+        let d = arch.descriptor_dim;
         Ok(Self {
+            heads: arch.num_heads,
+            head_dim: arch.head_dim(),
             to_qk: Linear::load(ws, &format!("{name}.to_qk"), d, d, true)?,
             to_v: Linear::load(ws, &format!("{name}.to_v"), d, d, true)?,
             to_out: Linear::load(ws, &format!("{name}.to_out"), d, d, true)?,
@@ -256,7 +332,7 @@ impl CrossBlock {
         path: AttentionPath,
     ) -> Result<(Tensor, Tensor), LightGlueError> {
         let heads = |t: Tensor| -> Result<Tensor, LightGlueError> {
-            Ok(t.f_unflatten(-1, [NUM_HEADS, -1])?.f_transpose(1, 2)?)
+            Ok(t.f_unflatten(-1, [self.heads, -1])?.f_transpose(1, 2)?)
         };
         let qk0 = heads(self.to_qk.forward(x0)?)?;
         let qk1 = heads(self.to_qk.forward(x1)?)?;
@@ -266,7 +342,7 @@ impl CrossBlock {
             AttentionPath::HalfSdpa => (sdpa(&qk0, &qk1, &v1, path)?, sdpa(&qk1, &qk0, &v0, path)?),
             AttentionPath::Exact => {
                 // kornia: scale = dim_head ** -0.5, each side multiplied by scale ** 0.5.
-                let s = (HEAD_DIM as f64).powf(-0.5).powf(0.5);
+                let s = (self.head_dim as f64).powf(-0.5).powf(0.5);
                 let qk0 = qk0.f_mul_scalar(s)?;
                 let qk1 = qk1.f_mul_scalar(s)?;
                 let sim = Tensor::f_einsum("bhid, bhjd -> bhij", &[&qk0, &qk1], None::<i64>)?;
@@ -304,10 +380,10 @@ pub(crate) struct TransformerLayer {
 }
 
 impl TransformerLayer {
-    fn load(ws: &WeightStore, i: usize) -> Result<Self, LightGlueError> {
+    fn load(ws: &WeightStore, i: usize, arch: Arch) -> Result<Self, LightGlueError> {
         Ok(Self {
-            self_attn: SelfBlock::load(ws, &format!("transformers.{i}.self_attn"))?,
-            cross_attn: CrossBlock::load(ws, &format!("transformers.{i}.cross_attn"))?,
+            self_attn: SelfBlock::load(ws, &format!("transformers.{i}.self_attn"), arch)?,
+            cross_attn: CrossBlock::load(ws, &format!("transformers.{i}.cross_attn"), arch)?,
         })
     }
 
@@ -328,14 +404,16 @@ impl TransformerLayer {
 /// `MatchAssignment`: projection + scaled similarity, and a matchability logit per point.
 #[derive(Debug)]
 pub(crate) struct MatchAssignment {
+    dim: i64,
     matchability: Linear,
     final_proj: Linear,
 }
 
 impl MatchAssignment {
-    fn load(ws: &WeightStore, i: usize) -> Result<Self, LightGlueError> {
-        let d = DESCRIPTOR_DIM;
+    fn load(ws: &WeightStore, i: usize, arch: Arch) -> Result<Self, LightGlueError> {
+        let d = arch.descriptor_dim;
         Ok(Self {
+            dim: d,
             matchability: Linear::load(
                 ws,
                 &format!("log_assignment.{i}.matchability"),
@@ -353,7 +431,7 @@ impl MatchAssignment {
         desc0: &Tensor,
         desc1: &Tensor,
     ) -> Result<(Tensor, Tensor, Tensor), LightGlueError> {
-        let scale = (DESCRIPTOR_DIM as f64).powf(0.25);
+        let scale = (self.dim as f64).powf(0.25);
         let mdesc0 = self.final_proj.forward(desc0)?.f_div_scalar(scale)?;
         let mdesc1 = self.final_proj.forward(desc1)?.f_div_scalar(scale)?;
         let sim = Tensor::f_einsum("bmd,bnd->bmn", &[&mdesc0, &mdesc1], None::<i64>)?;
@@ -380,13 +458,13 @@ pub(crate) struct TokenConfidence {
 }
 
 impl TokenConfidence {
-    fn load(ws: &WeightStore, i: usize) -> Result<Self, LightGlueError> {
+    fn load(ws: &WeightStore, i: usize, arch: Arch) -> Result<Self, LightGlueError> {
         Ok(Self {
             token: Linear::load(
                 ws,
                 &format!("token_confidence.{i}.token.0"),
                 1,
-                DESCRIPTOR_DIM,
+                arch.descriptor_dim,
                 true,
             )?,
         })
@@ -401,7 +479,9 @@ impl TokenConfidence {
 /// Every weight of the network.
 #[derive(Debug)]
 pub(crate) struct Network {
-    pub(crate) input_proj: Linear,
+    pub(crate) arch: Arch,
+    /// `None`: `nn.Identity` (input and transformer widths equal).
+    pub(crate) input_proj: Option<Linear>,
     pub(crate) posenc: PositionalEncoding,
     pub(crate) transformers: Vec<TransformerLayer>,
     pub(crate) log_assignment: Vec<MatchAssignment>,
@@ -409,28 +489,51 @@ pub(crate) struct Network {
 }
 
 impl Network {
-    /// Reads every tensor by name, with shape checks.
+    /// Reads every tensor by name, with shape checks, for the shape the weights have.
     pub(crate) fn load(ws: &WeightStore) -> Result<Self, LightGlueError> {
+        let arch = Arch::from_weights(ws)?;
+        let n = arch.n_layers;
+        let input_proj = if ws.contains("input_proj.weight") {
+            Some(Linear::load(
+                ws,
+                "input_proj",
+                arch.descriptor_dim,
+                arch.input_dim,
+                true,
+            )?)
+        } else {
+            None
+        };
         Ok(Self {
-            input_proj: Linear::load(ws, "input_proj", DESCRIPTOR_DIM, INPUT_DIM, true)?,
-            posenc: PositionalEncoding::load(ws)?,
-            transformers: (0..N_LAYERS)
-                .map(|i| TransformerLayer::load(ws, i))
+            arch,
+            input_proj,
+            posenc: PositionalEncoding::load(ws, arch)?,
+            transformers: (0..n)
+                .map(|i| TransformerLayer::load(ws, i, arch))
                 .collect::<Result<_, _>>()?,
-            log_assignment: (0..N_LAYERS)
-                .map(|i| MatchAssignment::load(ws, i))
+            log_assignment: (0..n)
+                .map(|i| MatchAssignment::load(ws, i, arch))
                 .collect::<Result<_, _>>()?,
-            token_confidence: (0..N_LAYERS - 1)
-                .map(|i| TokenConfidence::load(ws, i))
+            token_confidence: (0..n.saturating_sub(1))
+                .map(|i| TokenConfidence::load(ws, i, arch))
                 .collect::<Result<_, _>>()?,
         })
     }
+
+    /// `input_proj` (identity when the widths are equal).
+    pub(crate) fn project(&self, desc: &Tensor) -> Result<Tensor, LightGlueError> {
+        match &self.input_proj {
+            Some(p) => p.forward(desc),
+            None => Ok(desc.shallow_clone()),
+        }
+    }
 }
 
-/// kornia's `confidence_threshold(i)`: `clamp(0.8 + 0.1·exp(−4 i / n_layers), 0, 1)`, stored
-/// as f32 like its `confidence_thresholds` buffer.
-pub fn confidence_threshold(layer: usize) -> f32 {
-    let t = 0.8 + 0.1 * (-4.0 * layer as f64 / N_LAYERS as f64).exp();
+/// kornia's `confidence_threshold(i)` for a network of `n_layers`:
+/// `clamp(0.8 + 0.1·exp(−4 i / n_layers), 0, 1)`, stored as f32 like its
+/// `confidence_thresholds` buffer.
+pub fn confidence_threshold(layer: usize, n_layers: usize) -> f32 {
+    let t = 0.8 + 0.1 * (-4.0 * layer as f64 / n_layers as f64).exp();
     t.clamp(0.0, 1.0) as f32
 }
 
@@ -450,7 +553,7 @@ mod tests {
         // kornia's buffer for n_layers = 6.
         let want = [0.9, 0.8513, 0.8264, 0.8135, 0.8069, 0.8036];
         for (i, w) in want.iter().enumerate() {
-            assert!((confidence_threshold(i) - w).abs() < 1e-4, "{i}");
+            assert!((confidence_threshold(i, N_LAYERS) - w).abs() < 1e-4, "{i}");
         }
     }
 }

@@ -10,6 +10,9 @@ use crate::LightGlueError;
 /// File name of the converted weights inside the weights folder.
 pub const WEIGHTS_FILE: &str = "xfeat-lighterglue.safetensors";
 
+/// File name of the converted LightGlue-for-ALIKED weights inside the weights folder.
+pub const ALIKED_WEIGHTS_FILE: &str = "aliked-lightglue.safetensors";
+
 /// Environment variable naming a folder that holds [`WEIGHTS_FILE`].
 pub const WEIGHTS_DIR_ENV: &str = mesa_core::weights::WEIGHTS_DIR_ENV;
 
@@ -22,7 +25,13 @@ pub fn resolve_weights_path(explicit: Option<&Path>) -> PathBuf {
     mesa_core::weights::resolve_weights_file(WEIGHTS_FILE, explicit)
 }
 
+/// The LightGlue-for-ALIKED weights file: `explicit` when given, else the first search place
+/// of [`mesa_core::weights`] that holds [`ALIKED_WEIGHTS_FILE`].
+pub fn resolve_aliked_weights_path(explicit: Option<&Path>) -> PathBuf {
+    mesa_core::weights::resolve_weights_file(ALIKED_WEIGHTS_FILE, explicit)
+}
+
 /// Opens the weights file at `path` as a [`WeightStore`] for LighterGlue.
 pub(crate) fn open_store(path: &Path, device: Device) -> Result<WeightStore, LightGlueError> {
-    Ok(WeightStore::open("LighterGlue", path, device)?)
+    Ok(WeightStore::open("LightGlue", path, device)?)
 }

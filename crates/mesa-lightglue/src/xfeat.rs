@@ -8,7 +8,7 @@ use mesa_core::{CoreError, Correspondence, PointMatcher, RgbImage, Size};
 use mesa_xfeat::{Features, XFeat};
 use tch::Device;
 
-use crate::{LightGlueError, LighterGlue};
+use crate::{warm_up_image, LightGlueError, LighterGlue};
 
 /// Keypoints per image of [`XFeatLighterGlue`] (the package's `match_lighterglue` default).
 pub const DEFAULT_TOP_K: usize = 4096;
@@ -79,17 +79,7 @@ impl XFeatLighterGlue {
     /// Runs both networks once on a textured image of `size` (a fixed pattern, so both find
     /// keypoints), so libtorch's one-time set-up is not charged to the first real pair.
     pub fn warm_up(&self, size: Size) -> Result<(), LightGlueError> {
-        let w = size.width.max(32);
-        let h = size.height.max(32);
-        let pixels = (0..h)
-            .flat_map(|y| (0..w).map(move |x| (x, y)))
-            .flat_map(|(x, y)| {
-                let v = ((x.wrapping_mul(7) ^ y.wrapping_mul(13)) ^ (x / 5 * y / 3)) as u8;
-                [v, v, v]
-            })
-            .collect();
-        let image = RgbImage::from_raw(w, h, pixels)
-            .map_err(|e| LightGlueError::Input(format!("warm-up image: {e}")))?;
+        let image = warm_up_image(size)?;
         self.match_images(&image, &image).map(|_| ())
     }
 

@@ -67,6 +67,17 @@ pub enum WeightsError {
         /// Element kind found.
         kind: Kind,
     },
+    /// The tensors are there but do not describe a network the model can build (inconsistent
+    /// shapes between tensors).
+    #[error("{model} weights {}: {reason}; run `cargo xtask setup` to recreate them", path.display())]
+    Malformed {
+        /// The model.
+        model: &'static str,
+        /// The file.
+        path: PathBuf,
+        /// What is inconsistent.
+        reason: String,
+    },
     /// Moving a tensor to the model's device failed inside libtorch.
     #[error("{model} weights {}: tensor `{name}` cannot be moved to the device: {source}", path.display())]
     Torch {
@@ -89,6 +100,7 @@ impl WeightsError {
             | WeightsError::Corrupt { path, .. }
             | WeightsError::MissingTensor { path, .. }
             | WeightsError::TensorShape { path, .. }
+            | WeightsError::Malformed { path, .. }
             | WeightsError::Torch { path, .. } => path,
         }
     }
@@ -141,16 +153,33 @@ impl WeightStore {
         self.tensors.contains_key(name)
     }
 
+    /// The shape of the tensor `name`, if the file holds it (to read a network's widths from
+    /// its weights).
+    pub fn shape(&self, name: &str) -> Option<Vec<i64>> {
+        self.tensors.get(name).map(|t| t.size())
+    }
+
+    /// The error for a tensor `name` the network needs and the file lacks.
+    pub fn missing(&self, name: &str) -> WeightsError {
+        WeightsError::MissingTensor {
+            model: self.model,
+            path: self.path.clone(),
+            name: name.to_string(),
+        }
+    }
+
+    /// The error for tensors that do not fit together (`reason` says how).
+    pub fn malformed(&self, reason: &str) -> WeightsError {
+        WeightsError::Malformed {
+            model: self.model,
+            path: self.path.clone(),
+            reason: reason.to_string(),
+        }
+    }
+
     /// The tensor `name`, which must be f32 of exactly `shape`, contiguous on the device.
     pub fn get(&self, name: &str, shape: &[i64]) -> Result<Tensor, WeightsError> {
-        let t = self
-            .tensors
-            .get(name)
-            .ok_or_else(|| WeightsError::MissingTensor {
-                model: self.model,
-                path: self.path.clone(),
-                name: name.to_string(),
-            })?;
+        let t = self.tensors.get(name).ok_or_else(|| self.missing(name))?;
         if t.size() != shape || t.kind() != Kind::Float {
             return Err(WeightsError::TensorShape {
                 model: self.model,

@@ -126,3 +126,26 @@ pub fn size_of(t: &Tensor) -> mesa_core::Size {
     let v = Vec::<i64>::try_from(t).unwrap();
     mesa_core::Size::new(v[0] as u32, v[1] as u32)
 }
+
+/// Loads LightGlue for ALIKED from the default weights on the CPU (2 threads) with `config`,
+/// or prints SKIPPED and returns None when the weights have not been made yet.
+pub fn aliked_lightglue_or_skip(config: LightGlueConfig) -> Option<LighterGlue> {
+    mesa_lightglue::set_cpu_threads(2);
+    let path = mesa_lightglue::resolve_aliked_weights_path(None);
+    if !path.exists() {
+        eprintln!(
+            "SKIPPED: LightGlue-for-ALIKED weights {} missing (run `cargo xtask setup`)",
+            path.display()
+        );
+        return None;
+    }
+    Some(LighterGlue::load_file(&path, Device::Cpu, config).expect("weights load"))
+}
+
+/// The ALIKED fixture of crates/mesa-aliked (`tools/aliked_reference.py --fixture`).
+pub fn aliked_fixture() -> HashMap<String, Tensor> {
+    read_tensors(
+        &PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+            .join("../mesa-aliked/tests/vectors/synthetic_pair.safetensors"),
+    )
+}
