@@ -40,12 +40,13 @@ Modes (run from the repository root with the project venv):
                                          own 320x240; 240 is not a multiple of 32, so this covers
                                          the InputPadder's replicate padding)
               native.score_map0          (1, 1, 240, 320) F32, `extract_dense_map` score map there
-              dense.score_map0, dense.resized0, dense.window   a window of the default-size dense
-                                         maps of image 0 (rows 0..160, columns 0..256): the score map (1, 1, h, w) and the
-                                         kornia-resized input the network saw (1, 3, h, w), rows
-                                         y0..y0+h and columns x0..x0+w of the 1024x768 maps, with
-                                         dense.window = (y0, x0, h, w) I64. The full maps would be
-                                         12.5 MB; --dense-window full stores them whole.
+              dense.score_map0, dense.resized0, dense.window   a window of image 0's dense maps at
+                                         the default size (1024x768): the score map (1, 1, h, w)
+                                         and the kornia-resized input the network saw
+                                         (1, 3, h, w), rows y0..y0+h and columns x0..x0+w, with
+                                         dense.window = (y0, x0, h, w) I64, by default
+                                         (0, 0, 160, 256) (--dense-window; the whole maps would be
+                                         12.6 MB, --dense-window full stores them)
               down.kpts0, down.scores0, down.desc0, down.resized0   image 0 at resize=224
                                          (net 224x168, a shrink, so kornia's antialias blur runs:
                                          sigma 0.2143, kernel 3; down.resized0 (1, 3, 168, 224))
@@ -60,6 +61,10 @@ Modes (run from the repository root with the project venv):
             The committed fixture was made with:
               .venv/bin/python tools/aliked_reference.py \\
                   --fixture crates/mesa-aliked/tests/vectors/synthetic_pair.safetensors
+            (torch 2.13.0 CPU, 2 threads: 673 and 654 keypoints, lg 548 matches in 5 layers, full
+            554 matches in 9 layers, native 167, down 82 keypoints; 2.85 MB). The counts are also
+            in the file's __metadata__. With --threads 1 the floats move by <= 4e-5 and every
+            count, index and match stays the same.
 
   extract   .venv/bin/python tools/aliked_reference.py --extract --in IN.safetensors
                 --out OUT.safetensors [--max-side 1024|none] [--dense]

@@ -188,7 +188,7 @@ mod tests {
         }
     }
 
-    /// An integer offset shifts the samples: brute force against a hand loop.
+    /// Random fractional offsets, some reaching outside the input: against a hand loop.
     #[test]
     fn fractional_offsets_match_a_brute_force_loop() {
         tch::manual_seed(5);

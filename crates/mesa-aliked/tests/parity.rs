@@ -28,6 +28,12 @@ fn deform_conv2d_matches_torchvision() {
     assert!(err < 1e-5, "{err}");
 }
 
+/// The window `dense.window` = (y, x, h, w) of a `(1, C, H, W)` map.
+fn window(t: &tch::Tensor, w: &tch::Tensor) -> tch::Tensor {
+    let w = Vec::<i64>::try_from(w).unwrap();
+    t.narrow(2, w[0], w[2]).narrow(3, w[1], w[3])
+}
+
 #[test]
 fn resize_and_score_map_match_the_package() {
     let Some(aliked) = common::aliked_or_skip(AlikedConfig::default()) else {
@@ -36,18 +42,56 @@ fn resize_and_score_map_match_the_package() {
     let v = common::fixture();
     let image = common::image_of(&v["image0"]);
     let x = image_tensor(&image, Device::Cpu).unwrap();
-    let want = &v["dense.resized0"];
-    let s = want.size();
-    let size = mesa_core::Size::new(s[3] as u32, s[2] as u32);
-    assert_eq!(aliked.config().network_size(image.size()), size);
+    // Upscaling (320x240 → 1024x768): no blur.
+    let size = aliked.config().network_size(image.size());
+    assert_eq!(size, common::size_of(&v["net_size0"]));
     let resized = resize_antialiased(&x, size).unwrap();
-    let err = common::max_abs_diff(&resized, want);
-    eprintln!("resize: max |Δ| {err:.2e}");
+    let err = common::max_abs_diff(&window(&resized, &v["dense.window"]), &v["dense.resized0"]);
+    eprintln!("resize to 1024: max |Δ| {err:.2e}");
     assert!(err < 1e-6, "resize {err}");
-    let maps = aliked.net().forward(want).unwrap();
-    let err = common::max_abs_diff(&maps.scores, &v["dense.score_map0"]);
-    eprintln!("score map: max |Δ| {err:.2e}");
+    let maps = aliked.net().forward(&resized).unwrap();
+    let err = common::max_abs_diff(
+        &window(&maps.scores, &v["dense.window"]),
+        &v["dense.score_map0"],
+    );
+    eprintln!("score map at 1024: max |Δ| {err:.2e}");
     assert!(err < 1e-5, "score map {err}");
+    // Downscaling (to 224 and 96 on the longer side): the Gaussian blur first.
+    for (key, side) in [("down.resized0", 224), ("aa96.resized0", 96)] {
+        let want = &v[key];
+        let size = mesa_aliked::preprocess::resized_size(image.size(), side);
+        let got = resize_antialiased(&x, size).unwrap();
+        let err = common::max_abs_diff(&got, want);
+        eprintln!("antialiased resize to {side}: max |Δ| {err:.2e}");
+        assert!(err < 1e-6, "{key}: {err}");
+    }
+    // At the image's own size (240 is padded to 256 inside the network).
+    let maps = aliked.net().forward(&x).unwrap();
+    let err = common::max_abs_diff(&maps.scores, &v["native.score_map0"]);
+    eprintln!("score map at own size: max |Δ| {err:.2e}");
+    assert!(err < 1e-5, "native score map {err}");
+}
+
+#[test]
+fn features_match_the_package_when_downscaling() {
+    let config = AlikedConfig {
+        max_side: Some(224),
+        ..AlikedConfig::default()
+    };
+    let Some(aliked) = common::aliked_or_skip(config) else {
+        return;
+    };
+    let v = common::fixture();
+    let image = common::image_of(&v["image0"]);
+    let f = aliked.extract(&image).unwrap();
+    common::assert_features(
+        "image0 at max side 224",
+        &f,
+        &v["down.kpts0"],
+        &v["down.scores0"],
+        &v["down.desc0"],
+        1e-4,
+    );
 }
 
 #[test]

@@ -48,18 +48,22 @@ pub struct NetArgs {
 }
 
 impl NetArgs {
-    /// Loads XFeat as asked.
-    pub(crate) fn load(&self) -> anyhow::Result<XFeat> {
+    /// Sets libtorch's thread count and returns the device asked for.
+    pub(crate) fn device(&self) -> Device {
         let threads = self
             .threads
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
         mesa_xfeat::set_cpu_threads(threads);
-        let device = if self.cuda {
+        if self.cuda {
             Device::cuda_if_available()
         } else {
             Device::Cpu
-        };
-        Ok(XFeat::load(self.weights.as_deref(), device)?)
+        }
+    }
+
+    /// Loads XFeat as asked.
+    pub(crate) fn load(&self) -> anyhow::Result<XFeat> {
+        Ok(XFeat::load(self.weights.as_deref(), self.device())?)
     }
 }
 

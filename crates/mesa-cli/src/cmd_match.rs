@@ -6,8 +6,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use mesa::{
-    AreaMatcherConfig, DeviceKind, DirectionRule, EvidenceOptions, MatchFile, Pipeline,
-    PipelineOptions, PointMatcherKind, PointOptions, SimilarityKind,
+    AreaMatcherConfig, DeviceKind, DirectionRule, EvidenceMatcher, EvidenceOptions, MatchFile,
+    Pipeline, PipelineOptions, PointMatcherKind, PointOptions, SimilarityKind,
 };
 use mesa_core::{Masks, RgbImage};
 use mesa_similarity::FeatureMode;
@@ -131,6 +131,10 @@ pub struct MatchOptions {
     #[arg(long, default_value_t = mesa_similarity::backends::DEFAULT_HEAD_TOP_K,
           value_parser = |s: &str| crate::cmd_crop::count_in(s, 0, 65536))]
     pub head_top_k: usize,
+    /// `--similarity lighterglue` (and `auto`'s wide attempt): the point matcher whose
+    /// whole-image matches are the evidence: `xfeat-lighterglue` or `aliked-lightglue`.
+    #[arg(long, value_enum, default_value = "xfeat-lighterglue")]
+    pub evidence_matcher: EvidenceMatcher,
     /// `--similarity lighterglue`: XFeat keypoints per graph-frame image for the LighterGlue
     /// pass, in 1..=16384.
     #[arg(long, default_value_t = mesa::pipeline::DEFAULT_EVIDENCE_TOP_K,
@@ -183,8 +187,10 @@ pub struct MatchOptions {
     #[arg(long, default_value_t = 2048, value_parser = crate::cmd_features::parse_top_k)]
     pub top_k: usize,
     /// With --points: the point matcher inside the crops: `xfeat-lighterglue` (XFeat keypoints
-    /// matched by LighterGlue), `xfeat` (XFeat mutual nearest neighbours) or `torchscript:PATH`
-    /// (a TorchScript module `forward(image0, image1) -> (N, 4|5)`, see docs/a2pm.md).
+    /// matched by LighterGlue), `aliked-lightglue` (ALIKED keypoints, longer side resized to
+    /// 1024, matched by LightGlue), `xfeat` (XFeat mutual nearest neighbours) or
+    /// `torchscript:PATH` (a TorchScript module `forward(image0, image1) -> (N, 4|5)`, see
+    /// docs/a2pm.md).
     #[arg(long, default_value = "xfeat-lighterglue", value_parser = parse_point_matcher)]
     pub matcher: PointMatcherKind,
     /// With --points: also match the whole images when the matched areas cover less than this
@@ -212,7 +218,7 @@ fn parse_gate_coverage(s: &str) -> Result<f32, String> {
         .map_err(|_| format!("--gate-coverage {s}: must lie in [0, 1]"))
 }
 
-/// `--matcher`: `xfeat-lighterglue`, `xfeat` or `torchscript:PATH`.
+/// `--matcher`: `xfeat-lighterglue`, `aliked-lightglue`, `xfeat` or `torchscript:PATH`.
 fn parse_point_matcher(s: &str) -> Result<PointMatcherKind, String> {
     s.parse().map_err(|e| format!("--matcher {e}"))
 }
@@ -265,6 +271,7 @@ impl MatchOptions {
             gate_coverage: self.gate_coverage,
             head_top_k: self.head_top_k,
             evidence: EvidenceOptions {
+                matcher: self.evidence_matcher,
                 top_k: self.evidence_top_k,
                 weighted: self.evidence_weighted,
                 kappa: self.kappa,

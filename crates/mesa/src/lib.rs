@@ -35,8 +35,8 @@ pub use match_file::{
 };
 #[cfg(feature = "models")]
 pub use pipeline::{
-    DeviceKind, EvidenceOptions, PairMatches, Pipeline, PipelineOptions, PointMatcherKind,
-    PointOptions, SegmenterKind, SegmenterOptions, SimilarityKind,
+    DeviceKind, EvidenceMatcher, EvidenceOptions, PairMatches, Pipeline, PipelineOptions,
+    PointMatcherKind, PointOptions, SegmenterKind, SegmenterOptions, SimilarityKind,
 };
 
 pub use mesa_a2pm::{A2pmConfig, PointMatches, GLOBAL_COLLECT_BELOW};

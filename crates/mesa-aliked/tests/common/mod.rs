@@ -96,3 +96,9 @@ pub fn assert_features(
     eprintln!("{what}: {n} keypoints; max |Δ| keypoints {ek:.2e} px, scores {es:.2e}, descriptors {ed:.2e}");
     assert!(ek <= tol && es <= tol && ed <= tol, "{what}: beyond {tol}");
 }
+
+/// `(W, H)` of a 2-element i64 tensor.
+pub fn size_of(t: &Tensor) -> mesa_core::Size {
+    let v = Vec::<i64>::try_from(t).unwrap();
+    mesa_core::Size::new(v[0] as u32, v[1] as u32)
+}
