@@ -76,9 +76,11 @@ pub struct Args {
     /// `mesa`, SAM when its weights are installed).
     #[arg(long)]
     pub segmenter: Option<String>,
-    /// Point matcher of MESA's A2PM (`mesa batch --matcher`: xfeat-lighterglue, xfeat).
-    #[arg(long, default_value = "xfeat-lighterglue")]
-    pub point_matcher: String,
+    /// Point matchers of MESA's A2PM (`mesa batch --matcher`: xfeat-lighterglue,
+    /// aliked-lightglue, xfeat), each one `mesa batch` run per backend (masks cached between
+    /// them); the area metrics are the first one's.
+    #[arg(long, num_args = 1.., default_values_t = ["xfeat-lighterglue".to_string(), "aliked-lightglue".to_string()])]
+    pub point_matcher: Vec<String>,
     /// Drop the masks a set brings (synthetic instance masks, scannet-scene0002's label maps):
     /// `mesa batch` segments those images with `--segmenter` instead (cached under
     /// `<out>/<set>/masks`). `--masks DIR` files are still used.
@@ -627,6 +629,8 @@ fn matchable_per_pair(items: &[EvalItem]) -> Option<(f64, usize)> {
 /// Results of one backend on one set.
 struct Run {
     similarity: String,
+    /// The A2PM point matcher of the run.
+    matcher: String,
     metrics: Vec<(String, AreaPairMetrics)>,
     failed: usize,
     calls: Vec<f64>,
@@ -637,6 +641,7 @@ struct Run {
     match_counts: Vec<usize>,
 }
 
+#[allow(clippy::too_many_arguments)]
 fn run_backend(
     args: &Args,
     mesa: &Path,
@@ -644,8 +649,10 @@ fn run_backend(
     pairs_file: &Path,
     out: &Path,
     similarity: &str,
+    matcher: &str,
+    dir_name: &str,
 ) -> Result<Run> {
-    let out_dir = out.join(similarity);
+    let out_dir = out.join(dir_name);
     if out_dir.exists() {
         std::fs::remove_dir_all(&out_dir)?;
     }
@@ -662,7 +669,7 @@ fn run_backend(
         .args(if args.no_points {
             vec![]
         } else {
-            vec!["--points", "--matcher", args.point_matcher.as_str()]
+            vec!["--points", "--matcher", matcher]
         })
         .args(
             args.segmenter
@@ -677,6 +684,7 @@ fn run_backend(
     }
     let mut run = Run {
         similarity: similarity.to_string(),
+        matcher: matcher.to_string(),
         metrics: Vec::new(),
         failed: 0,
         calls: Vec::new(),
@@ -954,9 +962,28 @@ pub fn run(args: Args) -> Result<u8> {
         std::fs::write(&pairs_file, pairs)?;
         println!("eval {set}: {} pairs", items.len());
         let mut runs = Vec::new();
+        // Runs with the second and later point matchers: their points only.
+        let mut point_runs = Vec::new();
         // `--similarity none`: the plain point matchers only.
         for sim in args.similarity.iter().filter(|s| s.as_str() != "none") {
-            runs.push(run_backend(&args, &mesa, &items, &pairs_file, &out, sim)?);
+            let matchers: &[String] = if args.no_points {
+                &args.point_matcher[..1.min(args.point_matcher.len())]
+            } else {
+                &args.point_matcher
+            };
+            for (i, matcher) in matchers.iter().enumerate() {
+                let dir = if i == 0 {
+                    sim.clone()
+                } else {
+                    format!("{sim}+{matcher}")
+                };
+                let r = run_backend(&args, &mesa, &items, &pairs_file, &out, sim, matcher, &dir)?;
+                if i == 0 {
+                    runs.push(r);
+                } else {
+                    point_runs.push(r);
+                }
+            }
         }
         let (mut text, mut v) = table(set, &runs);
         if let Some((per_pair, pairs)) = matchable_per_pair(&items) {
@@ -989,10 +1016,14 @@ pub fn run(args: Args) -> Result<u8> {
                     "XFeat+LighterGlue (full image)".to_string(),
                     eval_points::run_plain(&mesa, &pairs, &out, "lighterglue")?,
                 ),
+                (
+                    "ALIKED+LightGlue (full image)".to_string(),
+                    eval_points::run_plain(&mesa, &pairs, &out, "aliked-lightglue")?,
+                ),
             ];
-            for r in &runs {
+            for r in runs.iter().chain(&point_runs) {
                 methods.push((
-                    format!("MESA+{} ({})", args.point_matcher, r.similarity),
+                    format!("MESA+{} ({})", r.matcher, r.similarity),
                     r.points.clone(),
                 ));
             }
@@ -1201,7 +1232,7 @@ mod tests {
             masks: None,
             no_points: true,
             segmenter: None,
-            point_matcher: "xfeat".into(),
+            point_matcher: vec!["xfeat".into()],
             ignore_set_masks: false,
             image_size: None,
             mesa_args: vec![],

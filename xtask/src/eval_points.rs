@@ -100,7 +100,7 @@ pub type PlainPair<'a> = (
     Option<&'a PoseGt>,
 );
 
-/// Runs `mesa points --matcher MATCHER` on every pair (`--top-k` as `mesa points`' default) and
+/// Runs `mesa points --matcher MATCHER` on every pair (each matcher's defaults) and
 /// scores it.
 pub fn run_plain(
     mesa: &Path,
@@ -108,7 +108,7 @@ pub fn run_plain(
     out: &Path,
     matcher: &str,
 ) -> Result<Vec<PointPair>> {
-    let dir = out.join(format!("plain-xfeat-{matcher}"));
+    let dir = out.join(format!("plain-{matcher}"));
     std::fs::create_dir_all(&dir)?;
     let mut results = Vec::new();
     for (i, (name, image0, image1, gt, pose)) in pairs.iter().enumerate() {

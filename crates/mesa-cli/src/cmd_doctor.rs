@@ -65,6 +65,8 @@ pub fn run(_args: Args) -> anyhow::Result<()> {
     let weights = [
         ("XFeat", mesa_xfeat::WEIGHTS_FILE),
         ("LighterGlue", mesa_lightglue::WEIGHTS_FILE),
+        ("ALIKED", mesa_aliked::WEIGHTS_FILE),
+        ("LightGlue (ALIKED)", mesa_lightglue::ALIKED_WEIGHTS_FILE),
         ("MobileSAM", mesa_sam::WEIGHTS_FILE),
     ];
     println!("weights:");

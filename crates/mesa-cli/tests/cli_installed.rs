@@ -71,6 +71,8 @@ fn copied_binary_finds_its_files_and_matches() {
     for file in [
         "xfeat.safetensors",
         "xfeat-lighterglue.safetensors",
+        "aliked-n16.safetensors",
+        "aliked-lightglue.safetensors",
         "similarity-v4",
     ] {
         let line = text

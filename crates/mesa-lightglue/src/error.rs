@@ -16,10 +16,16 @@ pub enum LightGlueError {
     /// The keypoint extractor (XFeat) failed.
     #[error(transparent)]
     Extractor(#[from] mesa_xfeat::XFeatError),
-    /// The keypoint extractor (ALIKED) failed.
+    /// The keypoint extractor (ALIKED) failed (boxed: the error is large).
     #[error(transparent)]
-    Aliked(#[from] mesa_aliked::AlikedError),
+    Aliked(Box<mesa_aliked::AlikedError>),
     /// An error inside libtorch.
     #[error("libtorch: {0}")]
     Torch(#[from] tch::TchError),
+}
+
+impl From<mesa_aliked::AlikedError> for LightGlueError {
+    fn from(e: mesa_aliked::AlikedError) -> Self {
+        Self::Aliked(Box::new(e))
+    }
 }

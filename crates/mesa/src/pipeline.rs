@@ -25,7 +25,6 @@ use std::time::Instant;
 use mesa_core::{
     AreaSimilarity, CoreError, Correspondence, Masks, PointMatcher, RgbImage, Segment, Size,
 };
-use mesa_lightglue::LightGlueError;
 use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
     CoverageConfig, CoverageSimilarity, DescriptorSimilarity, FeatureMode, LearnedModel,
@@ -829,24 +828,28 @@ impl Backends<'_> {
                 message: format!("{}: must lie in [0, 100]", evidence.ransac_px),
             });
         }
-        let matcher: Box<
-            dyn Fn(&RgbImage, &RgbImage) -> Result<Vec<Correspondence>, LightGlueError>,
-        > = match evidence.matcher {
+        let matcher: MatchImagesFn = match evidence.matcher {
             EvidenceMatcher::XfeatLighterglue => {
                 let mut m = mesa_lightglue::XFeatLighterGlue::load(None, None, self.device)?;
                 m.top_k = evidence.top_k as usize;
                 m.warm_up(self.frame)?;
-                Box::new(move |a: &RgbImage, b: &RgbImage| m.match_images(a, b))
+                Box::new(move |a: &RgbImage, b: &RgbImage| {
+                    m.match_images(a, b)
+                        .map_err(|e| CoreError::backend("lighterglue", e))
+                })
             }
             EvidenceMatcher::AlikedLightglue => {
                 let m = mesa_lightglue::AlikedLightGlue::load(None, None, self.device)?;
                 m.warm_up(self.frame)?;
-                Box::new(move |a: &RgbImage, b: &RgbImage| m.match_images(a, b))
+                Box::new(move |a: &RgbImage, b: &RgbImage| {
+                    m.match_images(a, b)
+                        .map_err(|e| CoreError::backend("lighterglue", e))
+                })
             }
         };
         Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
             let _span = tracing::info_span!("lighterglue_evidence").entered();
-            let mut m = matcher(i0, i1).map_err(|e| CoreError::backend("lighterglue", e))?;
+            let mut m = matcher(i0, i1)?;
             if evidence.ransac_px > 0.0 {
                 // A fixed seed: the same pair always gives the same evidence.
                 if let Some((_, inlier)) =
@@ -864,6 +867,9 @@ impl Backends<'_> {
         }))
     }
 }
+
+/// A loaded point matcher on two images.
+type MatchImagesFn = Box<dyn Fn(&RgbImage, &RgbImage) -> Result<Vec<Correspondence>, CoreError>>;
 
 /// One pair's point-match evidence from its two graph-frame images.
 type EvidenceFn = Box<dyn Fn(&RgbImage, &RgbImage) -> Result<PointMatchEvidence, CoreError>>;
