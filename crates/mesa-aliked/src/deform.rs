@@ -1,19 +1,15 @@
 //! Deformable convolution (Dai et al., "Deformable Convolutional Networks", ICCV 2017), as
 //! torchvision's `torchvision.ops.deform_conv2d` computes it without a modulation mask.
 //!
-//! libtorch has no deformable convolution, so it is built from two of its kernels: every
-//! kernel tap's sampling positions are read with bilinear `grid_sample` (zero outside the
-//! input, as torchvision's `bilinear_interpolate`), the samples are stacked into the
-//! `(C_in · k_h · k_w) × (H_out · W_out)` column matrix that an im2col convolution would
-//! build, and one matrix product with the weight gives the output.
+//! libtorch has no deformable convolution, so it is built as torchvision computes it: every
+//! kernel tap's sampling positions are read bilinearly with torchvision's formula (four
+//! neighbours gathered by index, each outside the input counting as zero), the samples form
+//! the `(C_in · k_h · k_w) × (H_out · W_out)` column matrix of an im2col convolution, and one
+//! matrix product with the weight gives the output.
 
 use tch::{Kind, Tensor};
 
 use crate::AlikedError;
-
-/// `grid_sampler` modes and padding (as `F.grid_sample`).
-const MODE_BILINEAR: i64 = 0;
-const PADDING_ZEROS: i64 = 0;
 
 /// Geometry of a deformable convolution (torchvision's `stride`, `padding`, `dilation`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -122,32 +118,65 @@ pub fn deform_conv2d(
     let offset = offset
         .f_to_kind(Kind::Float)?
         .f_view([n, taps, 2, h_out, w_out])?;
-    let y = offset.f_select(2, 0)?.f_add(&base_y)?;
-    let x = offset.f_select(2, 1)?.f_add(&base_x)?;
-    // Pixel p of a side of length L is the normalised coordinate (2p + 1) / L − 1 of
-    // grid_sample with align_corners = false (defined for L = 1 too).
-    let norm = |p: Tensor, len: i64| -> Result<Tensor, AlikedError> {
-        Ok(p.f_mul_scalar(2.0)?
-            .f_add_scalar(1.0)?
-            .f_div_scalar(len as f64)?
-            .f_sub_scalar(1.0)?)
-    };
-    let grid =
-        Tensor::f_stack(&[norm(x, w)?, norm(y, h)?], -1)?.f_view([n, taps * h_out, w_out, 2])?;
-    // (N, C_in, taps · H_out, W_out) → (N, C_in · taps, H_out · W_out): channel-major, tap-minor,
-    // the order of weight.view(C_out, C_in · k_h · k_w).
-    let columns = input
-        .f_to_kind(Kind::Float)?
-        .f_grid_sampler(&grid, MODE_BILINEAR, PADDING_ZEROS, false)?
-        .f_view([n, c_in * taps, h_out * w_out])?;
-    let out = weight
-        .f_view([1, c_out, c_in * taps])?
-        .f_matmul(&columns)?
-        .f_view([n, c_out, h_out, w_out])?;
+    let input = input.f_to_kind(Kind::Float)?;
+    let weight = weight.f_view([c_out, c_in * taps])?;
+    let mut outs = Vec::with_capacity(n as usize);
+    for b in 0..n {
+        // Sampling positions (taps, H_out, W_out), flattened tap-major.
+        let off = offset.f_get(b)?;
+        let y = off.f_select(1, 0)?.f_add(&base_y)?.f_reshape([-1])?;
+        let x = off.f_select(1, 1)?.f_add(&base_x)?.f_reshape([-1])?;
+        let columns = bilinear_columns(&input.f_get(b)?, &y, &x)?;
+        // (C_in, taps · H_out · W_out) → (C_in · taps, H_out · W_out): channel-major,
+        // tap-minor, the order of weight.view(C_out, C_in · k_h · k_w).
+        let columns = columns.f_view([c_in * taps, h_out * w_out])?;
+        outs.push(weight.f_mm(&columns)?.f_view([c_out, h_out, w_out])?);
+    }
+    let out = Tensor::f_stack(&outs, 0)?;
     Ok(match bias {
         Some(b) => out.f_add(&b.f_view([1, c_out, 1, 1])?)?,
         None => out,
     })
+}
+
+/// torchvision's `bilinear_interpolate` of a `(C, H, W)` map at the positions `(y, x)` (two
+/// `(P,)` f32 tensors): the four neighbours' values weighted `(1 − ly)(1 − lx)`, `(1 − ly) lx`,
+/// `ly (1 − lx)`, `ly lx` and summed in that order, a neighbour outside the map counting as 0.
+/// Returns `(C, P)`.
+fn bilinear_columns(map: &Tensor, y: &Tensor, x: &Tensor) -> Result<Tensor, AlikedError> {
+    let s = map.size();
+    let (c, h, w) = (s[0], s[1], s[2]);
+    let flat = map.f_reshape([c, h * w])?;
+    let y_low = y.f_floor()?;
+    let x_low = x.f_floor()?;
+    let ly = y.f_sub(&y_low)?;
+    let lx = x.f_sub(&x_low)?;
+    let hy = ly.f_neg()?.f_add_scalar(1.0)?;
+    let hx = lx.f_neg()?.f_add_scalar(1.0)?;
+    let y_low = y_low.f_to_kind(Kind::Int64)?;
+    let x_low = x_low.f_to_kind(Kind::Int64)?;
+    let corner = |dy: i64, dx: i64, wy: &Tensor, wx: &Tensor| -> Result<Tensor, AlikedError> {
+        let yy = y_low.f_add_scalar(dy)?;
+        let xx = x_low.f_add_scalar(dx)?;
+        let inside = yy
+            .f_ge(0)?
+            .f_logical_and(&yy.f_lt(h)?)?
+            .f_logical_and(&xx.f_ge(0)?)?
+            .f_logical_and(&xx.f_lt(w)?)?;
+        let index = yy
+            .f_clamp(0, h - 1)?
+            .f_mul_scalar(w)?
+            .f_add(&xx.f_clamp(0, w - 1)?)?;
+        let weight = wy.f_mul(wx)?.f_mul(&inside.f_to_kind(Kind::Float)?)?;
+        Ok(flat
+            .f_index_select(1, &index)?
+            .f_mul(&weight.f_unsqueeze(0)?)?)
+    };
+    let v = corner(0, 0, &hy, &hx)?
+        .f_add(&corner(0, 1, &hy, &lx)?)?
+        .f_add(&corner(1, 0, &ly, &hx)?)?
+        .f_add(&corner(1, 1, &ly, &lx)?)?;
+    Ok(v)
 }
 
 #[cfg(test)]

@@ -63,17 +63,17 @@ pub fn resize_antialiased(x: &Tensor, to: Size) -> Result<Tensor, AlikedError> {
     Ok(x.f_upsample_bilinear2d([oh, ow], false, None::<f64>, None::<f64>)?)
 }
 
-/// kornia's `get_gaussian_kernel1d(k, sigma)`: `exp(−x² / 2σ²)` on `x = i − k/2`, normalised.
-fn gaussian_kernel(k: i64, sigma: f64) -> Vec<f32> {
-    let half = (k / 2) as f64;
-    let g: Vec<f64> = (0..k)
-        .map(|i| {
-            let x = i as f64 - half;
-            (-(x * x) / (2.0 * sigma * sigma)).exp()
-        })
-        .collect();
-    let sum: f64 = g.iter().sum();
-    g.iter().map(|v| (v / sum) as f32).collect()
+/// kornia's `get_gaussian_kernel1d(k, sigma)` in f32 as kornia computes it:
+/// `exp(−d / 2σ²)` with `d = (i − k/2)²` minus its minimum, divided by its sum.
+fn gaussian_kernel(k: i64, sigma: f64) -> Result<Tensor, AlikedError> {
+    let opts = (tch::Kind::Float, Device::Cpu);
+    let x = Tensor::f_arange(k, opts)?.f_sub_scalar((k / 2) as f64)?;
+    let dist = x.f_pow_tensor_scalar(2.0)?;
+    let dist = dist.f_sub(&dist.f_min()?)?;
+    let sigma = Tensor::f_from_slice(&[sigma as f32])?;
+    let denominator = sigma.f_pow_tensor_scalar(2.0)?.f_mul_scalar(2.0)?;
+    let gauss = dist.f_neg()?.f_div(&denominator)?.f_exp()?;
+    Ok(gauss.f_div(&gauss.f_sum(tch::Kind::Float)?)?)
 }
 
 /// kornia's separable `gaussian_blur2d` with reflect borders: a vertical then a horizontal
@@ -83,7 +83,7 @@ fn gaussian_blur(x: &Tensor, ksize: (i64, i64), sigma: (f64, f64)) -> Result<Ten
     let device = x.device();
     let (ky, kx) = ksize;
     let kernel = |k: i64, s: f64, shape: [i64; 4]| -> Result<Tensor, AlikedError> {
-        Ok(Tensor::f_from_slice(&gaussian_kernel(k, s))?
+        Ok(gaussian_kernel(k, s)?
             .f_to_device(device)?
             .f_view(shape)?
             .f_expand([c, 1, shape[2], shape[3]], false)?
@@ -151,7 +151,7 @@ mod tests {
 
     #[test]
     fn gaussian_kernel_is_normalised_and_symmetric() {
-        let k = gaussian_kernel(5, 1.3);
+        let k = Vec::<f32>::try_from(gaussian_kernel(5, 1.3).unwrap()).unwrap();
         let s: f32 = k.iter().sum();
         assert!((s - 1.0).abs() < 1e-6);
         assert!((k[0] - k[4]).abs() < 1e-7 && (k[1] - k[3]).abs() < 1e-7 && k[2] > k[1]);

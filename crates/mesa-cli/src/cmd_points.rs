@@ -86,6 +86,21 @@ struct PointsStats {
     timings_ms: std::collections::BTreeMap<&'static str, f64>,
 }
 
+/// ALIKED features of the image read from `path`; an image ALIKED cannot take (too small for
+/// its network) is the user's input (exit 2), naming the file.
+fn aliked_extract(
+    matcher: &mesa_lightglue::AlikedLightGlue,
+    image: &mesa_core::RgbImage,
+    path: &std::path::Path,
+) -> anyhow::Result<mesa_aliked::AlikedFeatures> {
+    matcher.aliked().extract(image).map_err(|e| match e {
+        mesa_aliked::AlikedError::Input(_) => {
+            anyhow::Error::new(crate::exit::UserInput(format!("{}: {e}", path.display())))
+        }
+        e => e.into(),
+    })
+}
+
 /// Runs `mesa points`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let img0 = load_rgb(&args.image0)?;
@@ -98,8 +113,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             };
             let matcher = mesa_lightglue::AlikedLightGlue::load_with(config, args.net.device())?;
             let started = std::time::Instant::now();
-            let f0 = matcher.aliked().extract(&img0)?;
-            let f1 = matcher.aliked().extract(&img1)?;
+            let f0 = aliked_extract(&matcher, &img0, &args.image0)?;
+            let f1 = aliked_extract(&matcher, &img1, &args.image1)?;
             let features_ms = started.elapsed().as_secs_f64() * 1e3;
             let m = mesa_lightglue::match_aliked_image_frame(matcher.lightglue(), &f0, &f1)?;
             (m, (f0.len(), f1.len()), features_ms, started)

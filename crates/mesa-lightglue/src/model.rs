@@ -555,5 +555,10 @@ mod tests {
         for (i, w) in want.iter().enumerate() {
             assert!((confidence_threshold(i, N_LAYERS) - w).abs() < 1e-4, "{i}");
         }
+        // LightGlue for ALIKED: 9 layers.
+        let want9 = [0.9, 0.86412, 0.84111, 0.82636, 0.81690];
+        for (i, w) in want9.iter().enumerate() {
+            assert!((confidence_threshold(i, 9) - w).abs() < 1e-4, "{i}");
+        }
     }
 }

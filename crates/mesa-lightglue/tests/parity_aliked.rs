@@ -107,3 +107,66 @@ fn aliked_lightglue_end_to_end_reproduces_the_package() {
     assert_eq!(corr[0].x0, f0.keypoints[i][0] + 0.5);
     assert_eq!(corr[0].y1, f1.keypoints[j][1] + 0.5);
 }
+
+/// No keypoints, one keypoint, and descriptors of the wrong width (XFeat's 64 into the
+/// 128-d network): empty matches or a typed error, never a panic.
+#[test]
+fn aliked_lightglue_takes_degenerate_inputs() {
+    let Some(lg) = common::aliked_lightglue_or_skip(LightGlueConfig::lightglue()) else {
+        return;
+    };
+    let v = common::aliked_fixture();
+    let (s0, s1) = (common::size_of(&v["size0"]), common::size_of(&v["size1"]));
+    let none_k = tch::Tensor::zeros([0, 2], (tch::Kind::Float, tch::Device::Cpu));
+    let none_d = tch::Tensor::zeros([0, 128], (tch::Kind::Float, tch::Device::Cpu));
+    let m = lg
+        .match_pair(&none_k, &none_d, s0, &v["kpts1"], &v["desc1"], s1)
+        .unwrap();
+    assert!(m.is_empty());
+    let one_k = v["kpts0"].narrow(0, 0, 1);
+    let one_d = v["desc0"].narrow(0, 0, 1);
+    let m = lg
+        .match_pair(&one_k, &one_d, s0, &v["kpts1"], &v["desc1"], s1)
+        .unwrap();
+    assert!(m.len() <= 1);
+    let narrow = v["desc0"].narrow(1, 0, 64);
+    let e = lg
+        .match_pair(&v["kpts0"], &narrow, s0, &v["kpts1"], &v["desc1"], s1)
+        .unwrap_err();
+    assert!(e.to_string().contains("(N, 128)"), "{e}");
+    let mut nan = v["desc0"].copy();
+    let _ = nan.get(0).get(0).fill_(f64::NAN);
+    let e = lg
+        .match_pair(&v["kpts0"], &nan, s0, &v["kpts1"], &v["desc1"], s1)
+        .unwrap_err();
+    assert!(e.to_string().contains("NaN"), "{e}");
+}
+
+/// A checkpoint whose tensors do not describe one network is a typed weights error.
+#[test]
+fn inconsistent_checkpoints_are_named() {
+    let d = std::env::temp_dir().join(format!("mesa-lightglue-arch-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let p = d.join("odd.safetensors");
+    let t = |s: &[i64]| tch::Tensor::zeros(s, (tch::Kind::Float, tch::Device::Cpu));
+    tch::Tensor::write_safetensors(
+        &[
+            ("transformers.0.self_attn.Wqkv.weight", t(&[10, 3])),
+            ("posenc.Wr.weight", t(&[16, 2])),
+        ],
+        &p,
+    )
+    .unwrap();
+    let e =
+        mesa_lightglue::LightGlue::load_file(&p, tch::Device::Cpu, LightGlueConfig::lightglue())
+            .unwrap_err();
+    assert!(
+        e.to_string().contains("Wqkv") && e.to_string().contains("odd.safetensors"),
+        "{e}"
+    );
+    tch::Tensor::write_safetensors(&[("posenc.Wr.weight", t(&[16, 2]))], &p).unwrap();
+    let e =
+        mesa_lightglue::LightGlue::load_file(&p, tch::Device::Cpu, LightGlueConfig::lightglue())
+            .unwrap_err();
+    assert!(e.to_string().contains("is missing"), "{e}");
+}
