@@ -87,6 +87,35 @@ const CONFIGS: &[Config] = &[
         name: "combined (learned + LighterGlue), consistent",
         args: &["--similarity", "combined", "--directions", "consistent"],
     },
+    Config {
+        name: "lighterglue with ALIKED + LightGlue evidence (pass included)",
+        args: &[
+            "--similarity",
+            "lighterglue",
+            "--evidence-matcher",
+            "aliked-lightglue",
+        ],
+    },
+    Config {
+        name: "auto + A2PM with XFeat + LighterGlue (--points)",
+        args: &[
+            "--similarity",
+            "auto",
+            "--points",
+            "--matcher",
+            "xfeat-lighterglue",
+        ],
+    },
+    Config {
+        name: "auto + A2PM with ALIKED + LightGlue (--points)",
+        args: &[
+            "--similarity",
+            "auto",
+            "--points",
+            "--matcher",
+            "aliked-lightglue",
+        ],
+    },
 ];
 
 /// The configurations timed on the wide pair (the first is the default).
@@ -100,6 +129,7 @@ const STAGES: &[&str] = &[
     "refinement",
     "first_attempt",
     "total",
+    "points",
 ];
 
 fn median(mut v: Vec<f64>) -> f64 {

@@ -316,7 +316,8 @@ fn torchscript_matcher_plug_in_and_global_collection() {
     for (args, needle) in [
         (
             vec!["--points", "--matcher", "loftr"],
-            "--matcher loftr: expected `xfeat-lighterglue`, `xfeat` or `torchscript:PATH`",
+            "--matcher loftr: expected `xfeat-lighterglue`, `aliked-lightglue`, `xfeat` or \
+             `torchscript:PATH`",
         ),
         (
             vec!["--similarity", "learned", "--gate-coverage", "1.5"],
@@ -339,4 +340,69 @@ fn torchscript_matcher_plug_in_and_global_collection() {
         let err = String::from_utf8_lossy(&o.stderr);
         assert!(err.contains(needle), "{args:?}: {err}");
     }
+}
+
+/// `mesa match --points --matcher aliked-lightglue` on a rendered pair: the correspondences
+/// land where the exact depth and pose put them (most within 3 px).
+#[test]
+fn points_with_aliked_lightglue_agree_with_the_ground_truth() {
+    if !common::weights_present()
+        || !mesa_aliked::resolve_weights_path(None).exists()
+        || !mesa_lightglue::resolve_aliked_weights_path(None).exists()
+    {
+        eprintln!("SKIPPED: ALIKED or its LightGlue weights missing (run `cargo xtask setup`)");
+        return;
+    }
+    let d = common::dir("cli_match", "aliked_points");
+    let [a, b, ma, mb] = common::synthetic_pair(&d);
+    let v = match_json(
+        &d,
+        "aliked",
+        (&a, &b),
+        (&ma, &mb),
+        &["--points", "--matcher", "aliked-lightglue"],
+    );
+    let pair = mesa_synth::generate_pair(
+        3,
+        &mesa_synth::PairParams::new(mesa_synth::Viewpoint::Small),
+    )
+    .unwrap();
+    let views = pair.render(&mesa_synth::PhotoSet::default());
+    let src = mesa_synth::gt::ViewGt {
+        intrinsics: &pair.cameras[0].intrinsics,
+        depth: &views[0].depth,
+    };
+    let dst = mesa_synth::gt::ViewGt {
+        intrinsics: &pair.cameras[1].intrinsics,
+        depth: &views[1].depth,
+    };
+    let t = pair.cam1_from_cam0();
+    let corr = v["correspondences"].as_array().unwrap();
+    let (mut checked, mut good) = (0usize, 0usize);
+    for c in corr {
+        let c: Vec<f64> = c
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect();
+        let (px, py) = (c[0] as u32, c[1] as u32);
+        let Some((w, _)) = mesa_synth::gt::warp_pixel_consistent(px, py, &src, &dst, &t, 0.05)
+        else {
+            continue;
+        };
+        // warp_pixel_consistent warps the pixel's centre; carry the sub-pixel offset along
+        // (a small viewpoint change: the local warp is close to a translation).
+        let (dx, dy) = (c[0] - (px as f64 + 0.5), c[1] - (py as f64 + 0.5));
+        checked += 1;
+        if ((w.x + dx - c[2]).powi(2) + (w.y + dy - c[3]).powi(2)).sqrt() <= 3.0 {
+            good += 1;
+        }
+    }
+    eprintln!(
+        "aliked-lightglue A2PM: {} correspondences, {checked} with GT, {good} within 3 px",
+        corr.len()
+    );
+    assert!(checked >= 50, "{checked}");
+    assert!(good as f64 >= 0.8 * checked as f64, "{good} of {checked}");
 }

@@ -134,7 +134,7 @@ fn aliked_lightglue_takes_degenerate_inputs() {
         .match_pair(&v["kpts0"], &narrow, s0, &v["kpts1"], &v["desc1"], s1)
         .unwrap_err();
     assert!(e.to_string().contains("(N, 128)"), "{e}");
-    let mut nan = v["desc0"].copy();
+    let nan = v["desc0"].copy();
     let _ = nan.get(0).get(0).fill_(f64::NAN);
     let e = lg
         .match_pair(&v["kpts0"], &nan, s0, &v["kpts1"], &v["desc1"], s1)
