@@ -975,7 +975,7 @@ pub fn run(args: Args) -> Result<u8> {
                 let dir = if i == 0 {
                     sim.clone()
                 } else {
-                    format!("{sim}+{matcher}")
+                    format!("{sim}+{}", matcher.replace([':', '/', '\\'], "_"))
                 };
                 let r = run_backend(&args, &mesa, &items, &pairs_file, &out, sim, matcher, &dir)?;
                 if i == 0 {

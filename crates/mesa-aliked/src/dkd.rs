@@ -6,9 +6,7 @@ use tch::{Kind, Tensor};
 
 use crate::AlikedError;
 
-/// `grid_sampler` bilinear mode and zero padding.
-const MODE_BILINEAR: i64 = 0;
-const PADDING_ZEROS: i64 = 0;
+use mesa_tch::{GRID_BILINEAR, GRID_ZEROS};
 /// The package's soft-argmax temperature.
 const TEMPERATURE: f64 = 0.1;
 /// The package's cap on keypoints in threshold mode without `max_keypoints`.
@@ -31,7 +29,8 @@ pub enum Selection {
         /// At most this many keypoints.
         limit: usize,
     },
-    /// The `k` highest suppressed scores, best first.
+    /// The `k` highest suppressed scores, best first (all pixels when the map has fewer; the
+    /// package's `torch.topk` would raise there).
     TopK(usize),
 }
 
@@ -61,13 +60,19 @@ pub fn simple_nms(scores: &Tensor, radius: i64) -> Result<Tensor, AlikedError> {
     Ok(scores.f_where_self(&max_mask, &zeros)?)
 }
 
-/// DKD on a `(1, 1, H, W)` score map with NMS radius `radius`.
+/// DKD on a `(1, 1, H, W)` score map with NMS radius `radius` (another shape is
+/// [`AlikedError::Input`]).
 pub fn detect(
     score_map: &Tensor,
     radius: i64,
     selection: Selection,
 ) -> Result<Detections, AlikedError> {
     let s = score_map.size();
+    if s.len() != 4 || s[0] != 1 || s[1] != 1 {
+        return Err(AlikedError::Input(format!(
+            "the score map must be (1, 1, H, W), got {s:?}"
+        )));
+    }
     let (h, w) = (s[2], s[3]);
     let device = score_map.device();
     let nms = simple_nms(score_map, radius)?;
@@ -151,8 +156,8 @@ pub fn detect(
     let scores = score_map
         .f_grid_sampler(
             &keypoints.f_view([1, 1, -1, 2])?,
-            MODE_BILINEAR,
-            PADDING_ZEROS,
+            GRID_BILINEAR,
+            GRID_ZEROS,
             true,
         )?
         .f_view([-1])?;

@@ -55,16 +55,19 @@ pub const DEFAULT_MAX_SIDE: u32 = 1024;
 pub const DEFAULT_DETECTION_THRESHOLD: f32 = 0.2;
 /// The package's NMS radius (`nms_radius = 2`).
 pub const DEFAULT_NMS_RADIUS: i64 = 2;
-/// Smallest network input side: the encoder pools by 32 and the descriptor head reads 3 × 3
-/// patches, so a side must keep at least one 32-pixel cell.
-pub const MIN_NETWORK_SIDE: u32 = 32;
+/// Smallest network input side. The network pads any size to multiples of 32, but the detector
+/// clears a 2-pixel border and suppresses in 5 × 5 windows and the descriptor head reads 3 × 3
+/// patches inside the map; below 8 pixels a side leaves nothing to detect (the package would
+/// fail or return garbage there).
+pub const MIN_NETWORK_SIDE: u32 = 8;
+/// Largest keypoint budget ([`AlikedConfig::max_keypoints`]).
+pub const MAX_KEYPOINTS: usize = 1 << 20;
 
 /// Options of the extractor. [`Default`] is the package's configuration.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AlikedConfig {
     /// The longer side of the network input (kornia's antialiased resize of the image,
-    /// upscaling smaller ones); `None`: the image at its own size. In
-    /// [`MIN_NETWORK_SIDE`]`..=8192`.
+    /// upscaling smaller ones); `None`: the image at its own size. In 32`..=8192`.
     pub max_side: Option<u32>,
     /// Keypoints are the local maxima scoring above this (the package's
     /// `detection_threshold`, 0.2). A value ≤ 0 selects by [`max_keypoints`](Self::max_keypoints)
@@ -92,9 +95,9 @@ impl AlikedConfig {
     /// Checks the values.
     pub fn validate(&self) -> Result<(), AlikedError> {
         if let Some(s) = self.max_side {
-            if !(MIN_NETWORK_SIDE..=8192).contains(&s) {
+            if !(32..=8192).contains(&s) {
                 return Err(AlikedError::Config(format!(
-                    "max_side must be in {MIN_NETWORK_SIDE}..=8192, got {s}"
+                    "max_side must be in 32..=8192, got {s}"
                 )));
             }
         }
@@ -104,10 +107,12 @@ impl AlikedConfig {
                 self.detection_threshold
             )));
         }
-        if self.max_keypoints == Some(0) {
-            return Err(AlikedError::Config(
-                "max_keypoints must be at least 1 (None for no budget)".into(),
-            ));
+        if let Some(k) = self.max_keypoints {
+            if !(1..=MAX_KEYPOINTS).contains(&k) {
+                return Err(AlikedError::Config(format!(
+                    "max_keypoints must be in 1..={MAX_KEYPOINTS} (None for no budget), got {k}"
+                )));
+            }
         }
         if !(1..=8).contains(&self.nms_radius) {
             return Err(AlikedError::Config(format!(

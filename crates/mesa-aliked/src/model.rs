@@ -3,7 +3,7 @@
 //! deformable convolutions, a multi-scale aggregation to a dense descriptor map at the input
 //! resolution, and a score head. Weights by state-dict name.
 
-use tch::{Kind, Tensor};
+use tch::Tensor;
 
 use crate::deform::{deform_conv2d, DeformGeometry};
 use crate::AlikedError;
@@ -323,6 +323,7 @@ impl AlikedNet {
     /// `extract_dense_map` of a `(1, 3, H, W)` image in [0, 1]: padded (replicate) to multiples
     /// of 32, encoded, aggregated, and unpadded.
     pub fn forward(&self, image: &Tensor) -> Result<DenseMaps, AlikedError> {
+        crate::preprocess::check_image_tensor(image)?;
         let s = image.size();
         let (h, w) = (s[2], s[3]);
         let pad = |len: i64| {
@@ -369,7 +370,9 @@ impl AlikedNet {
         let scores = sc.f_sigmoid()?;
         let features = normalize(&x1234, 1)?;
         let unpad = |t: Tensor| -> Result<Tensor, AlikedError> {
-            Ok(t.f_narrow(2, top, h)?.f_narrow(3, left, w)?)
+            Ok(t.f_narrow(2, top, h)?
+                .f_narrow(3, left, w)?
+                .f_contiguous()?)
         };
         Ok(DenseMaps {
             features: unpad(features)?,
@@ -378,10 +381,7 @@ impl AlikedNet {
     }
 }
 
-/// `F.normalize(x, p=2, dim)`: `x / max(‖x‖₂, 1e-12)`.
+/// `F.normalize(x, p=2, dim)` ([`mesa_tch::l2_normalize`]).
 pub(crate) fn normalize(x: &Tensor, dim: i64) -> Result<Tensor, AlikedError> {
-    let norm = x
-        .f_linalg_norm(2.0, [dim].as_slice(), true, None::<Kind>)?
-        .f_clamp_min(1e-12)?;
-    Ok(x.f_div(&norm)?)
+    Ok(mesa_tch::l2_normalize(x, dim)?)
 }

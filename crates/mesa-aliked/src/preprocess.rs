@@ -37,6 +37,11 @@ pub fn resized_size(size: Size, max_side: u32) -> Size {
 /// kornia's antialiased bilinear resize of a `(1, C, H, W)` f32 tensor to `to`.
 pub fn resize_antialiased(x: &Tensor, to: Size) -> Result<Tensor, AlikedError> {
     let s = x.size();
+    if s.len() != 4 {
+        return Err(AlikedError::Input(format!(
+            "resize: expected a (B, C, H, W) tensor, got shape {s:?}"
+        )));
+    }
     let (h, w) = (s[2], s[3]);
     let (oh, ow) = (to.height as i64, to.width as i64);
     if oh < 1 || ow < 1 {
@@ -99,7 +104,7 @@ fn gaussian_blur(x: &Tensor, ksize: (i64, i64), sigma: (f64, f64)) -> Result<Ten
 
 /// Checks that every value of `x` is finite.
 pub(crate) fn check_finite(x: &Tensor, what: &str) -> Result<(), AlikedError> {
-    if x.f_isfinite()?.f_all()?.f_int64_value(&[])? == 0 {
+    if !mesa_tch::all_finite(x)? {
         return Err(AlikedError::Input(format!(
             "{what} contains NaN or infinite values"
         )));

@@ -9,8 +9,7 @@ use crate::model::{normalize, Conv};
 use crate::AlikedError;
 use mesa_tch::WeightStore;
 
-const MODE_BILINEAR: i64 = 0;
-const PADDING_ZEROS: i64 = 0;
+use mesa_tch::{GRID_BILINEAR, GRID_ZEROS};
 
 /// The descriptor head's weights.
 #[derive(Debug)]
@@ -46,6 +45,13 @@ impl Sddh {
     /// the map) on the feature map `(1, dim, H, W)`.
     pub fn forward(&self, features: &Tensor, keypoints: &Tensor) -> Result<Tensor, AlikedError> {
         let s = features.size();
+        if s.len() != 4 || s[0] != 1 || keypoints.dim() != 2 {
+            return Err(AlikedError::Input(format!(
+                "descriptor head: features must be (1, C, H, W) and keypoints (N, 2), got {s:?} \
+                 and {:?}",
+                keypoints.size()
+            )));
+        }
         let (c, h, w) = (s[1], s[2], s[3]);
         let n = keypoints.size()[0];
         let device = features.device();
@@ -83,7 +89,7 @@ impl Sddh {
             .f_mul_scalar(w)?
             .f_add(&cx.f_view([n, 1])?.f_add(&win_x.f_view([1, ps * ps])?)?)?;
         let patch = features
-            .f_view([c, h * w])?
+            .f_reshape([c, h * w])?
             .f_index_select(1, &at.f_view([-1])?)?
             .f_view([c, n, ps, ps])?
             .f_permute([1, 0, 2, 3])?;
@@ -102,7 +108,7 @@ impl Sddh {
             .f_sub_scalar(1.0)?
             .f_reshape([1, n * self.n_pos, 1, 2])?;
         let sampled = features
-            .f_grid_sampler(&pos, MODE_BILINEAR, PADDING_ZEROS, true)?
+            .f_grid_sampler(&pos, GRID_BILINEAR, GRID_ZEROS, true)?
             .f_reshape([c, n, self.n_pos, 1])?
             .f_permute([1, 0, 2, 3])?;
         let sampled = self

@@ -94,6 +94,13 @@ fn bad_configurations_are_rejected() {
         ),
         (
             AlikedConfig {
+                max_keypoints: Some(usize::MAX),
+                ..AlikedConfig::default()
+            },
+            "max_keypoints",
+        ),
+        (
+            AlikedConfig {
                 nms_radius: 0,
                 ..AlikedConfig::default()
             },
@@ -113,14 +120,14 @@ fn bad_images_are_errors_and_a_flat_image_is_no_fault() {
     let Some(aliked) = common::aliked_or_skip(AlikedConfig::default()) else {
         return;
     };
-    // A strip whose short side would be under 32 network pixels.
-    let strip = RgbImage::black(640, 12);
+    // A strip whose short side would be under 8 network pixels (1024 x 6).
+    let strip = RgbImage::black(640, 4);
     let e = aliked.extract(&strip).unwrap_err();
     assert!(
         matches!(e, AlikedError::Input(_)) && e.to_string().contains("too small"),
         "{e}"
     );
-    // At its own size, an image smaller than the network's stride.
+    // At its own size, an image too small to detect anything in.
     let mut native = common::aliked_or_skip(AlikedConfig::default()).unwrap();
     native
         .set_config(AlikedConfig {
@@ -128,7 +135,7 @@ fn bad_images_are_errors_and_a_flat_image_is_no_fault() {
             ..AlikedConfig::default()
         })
         .unwrap();
-    let e = native.extract(&RgbImage::black(20, 20)).unwrap_err();
+    let e = native.extract(&RgbImage::black(20, 6)).unwrap_err();
     assert!(e.to_string().contains("too small"), "{e}");
 
     let nan = Tensor::full([1, 3, 64, 64], f64::NAN, (Kind::Float, Device::Cpu));

@@ -136,3 +136,33 @@ fn features_match_the_package_at_the_images_own_size() {
         1e-4,
     );
 }
+
+/// A portrait image whose width is no multiple of 32, at the working size (966 × 1024: the
+/// padded width is cropped back) and at its own size.
+#[test]
+fn features_match_the_package_on_a_portrait_image_of_odd_width() {
+    let v = common::fixture();
+    let image = common::image_of(&v["portrait.image"]);
+    for (prefix, max_side) in [("portrait", Some(1024)), ("portrait_native", None)] {
+        let config = AlikedConfig {
+            max_side,
+            ..AlikedConfig::default()
+        };
+        let Some(aliked) = common::aliked_or_skip(config) else {
+            return;
+        };
+        let f = aliked.extract(&image).unwrap();
+        assert_eq!(
+            f.network_size,
+            common::size_of(&v[&format!("{prefix}.net_size")])
+        );
+        common::assert_features(
+            &format!("portrait {}x{}, {prefix}", image.width(), image.height()),
+            &f,
+            &v[&format!("{prefix}.kpts")],
+            &v[&format!("{prefix}.scores")],
+            &v[&format!("{prefix}.desc")],
+            1e-4,
+        );
+    }
+}

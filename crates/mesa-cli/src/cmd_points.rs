@@ -67,7 +67,7 @@ fn parse_max_side(s: &str) -> Result<MaxSide, String> {
     let v: u32 = s
         .parse()
         .map_err(|_| format!("{s}: expected a side length in 32..=8192 or `none`"))?;
-    if !(mesa_aliked::MIN_NETWORK_SIDE..=8192).contains(&v) {
+    if !(32..=8192).contains(&v) {
         return Err(format!("{s}: must lie in 32..=8192 (or `none`)"));
     }
     Ok(MaxSide(Some(v)))
@@ -107,6 +107,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let img1 = load_rgb(&args.image1)?;
     let (matches, counts, features_ms, started) = match args.matcher {
         Matcher::AlikedLightglue => {
+            if let Some(w) = &args.net.weights {
+                crate::input_bail!(
+                    "--weights {} names XFeat weights; --matcher aliked-lightglue reads \
+                     weights/{} and weights/{} (see `mesa doctor`)",
+                    w.display(),
+                    mesa_aliked::WEIGHTS_FILE,
+                    mesa_lightglue::ALIKED_WEIGHTS_FILE
+                );
+            }
             let config = mesa_aliked::AlikedConfig {
                 max_side: args.max_side.0,
                 ..mesa_aliked::AlikedConfig::default()

@@ -255,7 +255,7 @@ fn aliked_points_on_an_image_too_small_for_its_network_is_exit_2() {
         return;
     }
     let strip = tmp("strip.png");
-    write_png(&strip, &mesa_xfeat::synthetic::draw(640, 12, 0, 0));
+    write_png(&strip, &mesa_xfeat::synthetic::draw(640, 4, 0, 0));
     let o = mesa()
         .arg("points")
         .arg(&strip)

@@ -4,13 +4,37 @@
 //!   dtype checked, on the model's device;
 //! * [`WeightsError`]: why a weights file cannot serve a model, naming the model, the file and
 //!   the tensor (each model crate wraps it in its own error as a `Weights` variant);
-//! * [`set_cpu_threads`]: libtorch's intra-op thread count.
+//! * [`set_cpu_threads`]: libtorch's intra-op thread count;
+//! * [`l2_normalize`], [`all_finite`], [`GRID_BILINEAR`] / [`GRID_NEAREST`] / [`GRID_BICUBIC`] /
+//!   [`GRID_ZEROS`]: small tensor helpers the model crates share.
 #![warn(missing_docs)]
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use tch::{Device, Kind, Tensor};
+
+/// `grid_sampler` interpolation mode `bilinear` (as `F.grid_sample(mode="bilinear")`).
+pub const GRID_BILINEAR: i64 = 0;
+/// `grid_sampler` interpolation mode `nearest`.
+pub const GRID_NEAREST: i64 = 1;
+/// `grid_sampler` interpolation mode `bicubic`.
+pub const GRID_BICUBIC: i64 = 2;
+/// `grid_sampler` padding mode `zeros` (samples outside the input read 0).
+pub const GRID_ZEROS: i64 = 0;
+
+/// `F.normalize(x, p=2, dim)`: `x / max(‖x‖₂, 1e-12)` along `dim`.
+pub fn l2_normalize(x: &Tensor, dim: i64) -> Result<Tensor, tch::TchError> {
+    let norm = x
+        .f_linalg_norm(2.0, [dim].as_slice(), true, None::<Kind>)?
+        .f_clamp_min(1e-12)?;
+    x.f_div(&norm)
+}
+
+/// Whether every value of `x` is finite (no NaN, no ±∞); true for an empty tensor.
+pub fn all_finite(x: &Tensor) -> Result<bool, tch::TchError> {
+    Ok(x.f_isfinite()?.f_all()?.f_int64_value(&[])? != 0)
+}
 
 /// Sets libtorch's intra-op CPU thread count (process-wide; clamped to at least 1).
 pub fn set_cpu_threads(n: usize) {
@@ -233,6 +257,17 @@ mod tests {
         let e = s.get("c", &[1]).unwrap_err();
         assert!(matches!(e, WeightsError::MissingTensor { .. }), "{e}");
         assert_eq!(e.path(), p);
+    }
+
+    #[test]
+    fn normalize_and_finite() {
+        let x = Tensor::from_slice(&[3f32, 4., 0., 0.]).reshape([2, 2]);
+        let n = Vec::<f32>::try_from(l2_normalize(&x, 1).unwrap().reshape([-1])).unwrap();
+        assert_eq!(n, [0.6, 0.8, 0.0, 0.0]);
+        assert!(all_finite(&x).unwrap());
+        let bad = Tensor::from_slice(&[1f32, f32::NAN]);
+        assert!(!all_finite(&bad).unwrap());
+        assert!(!all_finite(&Tensor::from_slice(&[f32::INFINITY])).unwrap());
     }
 
     #[test]

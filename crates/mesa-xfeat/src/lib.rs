@@ -45,9 +45,9 @@ pub const DEFAULT_MIN_COSSIM: f32 = -1.0;
 pub const NMS_KERNEL: i64 = 5;
 
 /// `grid_sampler` interpolation modes (as `F.grid_sample`).
-const MODE_BILINEAR: i64 = 0;
-const MODE_NEAREST: i64 = 1;
-const MODE_BICUBIC: i64 = 2;
+use mesa_tch::{
+    GRID_BICUBIC as MODE_BICUBIC, GRID_BILINEAR as MODE_BILINEAR, GRID_NEAREST as MODE_NEAREST,
+};
 
 /// Sets the number of CPU threads libtorch uses (process-wide).
 pub use mesa_tch::set_cpu_threads;
@@ -370,12 +370,9 @@ pub fn preprocess(x: &Tensor) -> Result<Preprocessed, XFeatError> {
     })
 }
 
-/// `F.normalize(x, dim)`: `x / max(‖x‖₂, 1e-12)` along `dim`.
+/// `F.normalize(x, dim)` ([`mesa_tch::l2_normalize`]).
 fn normalize(x: &Tensor, dim: i64) -> Result<Tensor, XFeatError> {
-    let norm = x
-        .f_linalg_norm(2.0, [dim].as_slice(), true, None::<Kind>)?
-        .f_clamp_min(1e-12)?;
-    Ok(x.f_div(&norm)?)
+    Ok(mesa_tch::l2_normalize(x, dim)?)
 }
 
 /// The package's `InterpolateSparse2d`: samples `x` `(B, C, h, w)` at integer positions `pos`

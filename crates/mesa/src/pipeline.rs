@@ -324,7 +324,8 @@ pub struct EvidenceOptions {
     /// XFeat keypoints per graph-frame image for the LighterGlue pass, in 1..=16384 (the
     /// XFeat matcher only).
     pub top_k: u32,
-    /// Weigh each match by LighterGlue's confidence instead of counting it once.
+    /// Weigh each match by the evidence matcher's (LightGlue's) confidence instead of counting
+    /// it once.
     pub weighted: bool,
     /// Pseudo-count κ of the match share (match-weight units), in [0, 1e6].
     pub kappa: f32,
@@ -843,7 +844,7 @@ impl Backends<'_> {
                 m.warm_up(self.frame)?;
                 Box::new(move |a: &RgbImage, b: &RgbImage| {
                     m.match_images(a, b)
-                        .map_err(|e| CoreError::backend("lighterglue", e))
+                        .map_err(|e| CoreError::backend("aliked-lightglue", e))
                 })
             }
         };
