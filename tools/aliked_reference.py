@@ -107,7 +107,6 @@ os.environ["CUDA_VISIBLE_DEVICES"] = ""
 
 import numpy as np  # noqa: E402
 
-DTYPES = {"F32": np.float32, "I64": np.int64, "U8": np.uint8, "F64": np.float64, "I32": np.int32}
 
 FIXTURE_VIEWS = (
     # (width, height, scene dx, scene dy, gain, bias, noise seed)
@@ -117,48 +116,9 @@ FIXTURE_VIEWS = (
 DENSE_WINDOW = (0, 0, 160, 256)  # y0, x0, h, w of the default-size dense maps kept in the fixture
 
 
-def read_safetensors(path):
-    import torch
-
-    with open(path, "rb") as f:
-        data = f.read()
-    (n,) = struct.unpack("<Q", data[:8])
-    header = json.loads(data[8 : 8 + n])
-    base = 8 + n
-    out = {}
-    for name, meta in header.items():
-        if name == "__metadata__":
-            continue
-        b, e = meta["data_offsets"]
-        arr = np.frombuffer(data[base + b : base + e], dtype=DTYPES[meta["dtype"]]).reshape(meta["shape"])
-        out[name] = torch.from_numpy(arr.copy())
-    return out
-
-
-def write_safetensors(path, tensors, metadata=None):
-    import torch
-
-    dtypes = {torch.float32: "F32", torch.int64: "I64", torch.uint8: "U8"}
-    header, blobs, offset = {}, [], 0
-    if metadata:
-        header["__metadata__"] = {str(k): str(v) for k, v in metadata.items()}
-    for name, t in tensors.items():
-        t = t.detach().cpu().contiguous()
-        if t.dtype not in dtypes:
-            t = t.to(torch.float32)
-        raw = bytes(t.clone().untyped_storage()) if t.numel() else b""
-        header[name] = {"dtype": dtypes[t.dtype], "shape": list(t.shape), "data_offsets": [offset, offset + len(raw)]}
-        blobs.append(raw)
-        offset += len(raw)
-    head = json.dumps(header, separators=(",", ":")).encode()
-    head += b" " * ((8 - len(head) % 8) % 8)
-    tmp = path + ".tmp"
-    with open(tmp, "wb") as f:
-        f.write(struct.pack("<Q", len(head)))
-        f.write(head)
-        for raw in blobs:
-            f.write(raw)
-    os.replace(tmp, path)
+# The hand-written safetensors reader and writer of the LighterGlue oracle (this folder is on
+# sys.path when the script runs).
+from lighterglue_reference import read_safetensors, write_safetensors  # noqa: E402
 
 
 def load_package():

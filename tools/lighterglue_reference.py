@@ -75,11 +75,15 @@ def read_safetensors(path):
     return out
 
 
-def write_safetensors(path, tensors):
+def write_safetensors(path, tensors, metadata=None):
+    """Writes `tensors` (name -> tensor) to `path`, with string `metadata` when given (also used
+    by tools/aliked_reference.py)."""
     import torch
 
     dtypes = {torch.float32: "F32", torch.int64: "I64", torch.uint8: "U8"}
     header, blobs, offset = {}, [], 0
+    if metadata:
+        header["__metadata__"] = {str(k): str(v) for k, v in metadata.items()}
     for name, t in tensors.items():
         t = t.detach().cpu().contiguous()
         if t.dtype not in dtypes:
