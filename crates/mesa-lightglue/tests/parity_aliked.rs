@@ -66,7 +66,7 @@ fn aliked_fixture_without_pruning_or_early_stopping() {
 /// matches.
 #[test]
 fn aliked_lightglue_end_to_end_reproduces_the_package() {
-    if common::aliked_lightglue_or_skip(LightGlueConfig::lightglue()).is_none()
+    if !mesa_lightglue::resolve_aliked_weights_path(None).exists()
         || !mesa_aliked::resolve_weights_path(None).exists()
     {
         eprintln!("SKIPPED: ALIKED or its LightGlue weights missing (run `cargo xtask setup`)");
