@@ -58,7 +58,7 @@ pub struct A2pmConfig {
     /// Global match collection (docs/a2pm.md): when the matched areas' boxes cover less than this
     /// share of either image ([`cover_ratio`]), the point matcher also matches the two whole
     /// images (original-aspect crops of the full frames at the matcher's input size) and those
-    /// matches join the merge. 0 disables it.
+    /// matches join the merge. 0 disables it; default [`GLOBAL_COLLECT_BELOW`].
     #[serde(default)]
     pub global_collect_below: f32,
     /// Geometric area filter ([`geometric`]): drop every match of an area that disagrees with
@@ -80,7 +80,7 @@ impl Default for A2pmConfig {
             crop: CropConfig::default(),
             nms_cell_px: 2.0,
             reject_outside_area: false,
-            global_collect_below: 0.0,
+            global_collect_below: GLOBAL_COLLECT_BELOW,
             geometric_filter: None,
         }
     }
@@ -334,14 +334,13 @@ mod tests {
             BoxF::new(100.0, 100.0, 200.0, 200.0),
             BoxF::new(400.0, 300.0, 600.0, 500.0),
         )];
-        let out = match_points_in_areas(
-            &img0,
-            &img1,
-            &pairs,
-            &mut CentreMatcher,
-            &A2pmConfig::default(),
-        )
-        .unwrap();
+        let no_global = A2pmConfig {
+            global_collect_below: 0.0,
+            ..A2pmConfig::default()
+        };
+        let out =
+            match_points_in_areas(&img0, &img1, &pairs, &mut CentreMatcher, &no_global).unwrap();
+        assert_eq!(out.merged.len(), 1);
         let c = out.merged[0];
         // ARPM keeps the box centre (no clipping here): crop centre ↦ area centre.
         assert!(
@@ -400,11 +399,12 @@ mod tests {
             BoxF::new(0.0, 0.0, 100.0, 100.0),
         );
         let big = (img.size().full_box(), img.size().full_box());
+        // The default threshold is GLOBAL_COLLECT_BELOW.
         let cfg = A2pmConfig {
-            global_collect_below: GLOBAL_COLLECT_BELOW,
             nms_cell_px: 0.0,
             ..A2pmConfig::default()
         };
+        assert_eq!(cfg.global_collect_below, GLOBAL_COLLECT_BELOW);
         let out = match_points_in_areas(&img, &img, &[small], &mut CentreMatcher, &cfg).unwrap();
         let g = out
             .global
@@ -422,6 +422,7 @@ mod tests {
         assert_eq!(out.merged.len(), 1);
         let off = A2pmConfig {
             nms_cell_px: 0.0,
+            global_collect_below: 0.0,
             ..A2pmConfig::default()
         };
         let out = match_points_in_areas(&img, &img, &[small], &mut CentreMatcher, &off).unwrap();

@@ -39,8 +39,6 @@ pub struct AreaGraphConfig {
     pub delta_low: f32,
     /// δ_h: inclusion needs δ ≥ δ_h (default 0.8).
     pub delta_high: f32,
-    /// l*: the level whose nodes are matched (default 1). Used by later stages.
-    pub source_level: u8,
     /// A screened-out area is fused into its nearest area only when their centres are closer
     /// than this, in px (default 100); otherwise it is dropped.
     pub fusion_max_centre_distance: f32,
@@ -79,7 +77,6 @@ impl Default for AreaGraphConfig {
             ],
             delta_low: 0.1,
             delta_high: 0.8,
-            source_level: 1,
             fusion_max_centre_distance: 100.0,
             duplicate_corner_distance: 50.0,
             kmeans_max_k: 16,
@@ -201,12 +198,6 @@ impl AreaGraphConfig {
                 ),
             );
         }
-        if self.source_level > 3 {
-            return bad(
-                "source_level",
-                format!("{}: must be in 0..=3", self.source_level),
-            );
-        }
         if !(1..=MAX_KMEANS_K).contains(&self.kmeans_max_k) {
             return bad(
                 "kmeans_max_k",
@@ -316,7 +307,6 @@ mod tests {
                 r#"{"level_thresholds": [0, 2, 3, 4, 5]}"#,
                 "level_thresholds",
             ),
-            (r#"{"source_level": 4}"#, "source_level"),
             (r#"{"kmeans_max_k": 0}"#, "kmeans_max_k"),
             (r#"{"kmeans_max_k": 100000}"#, "kmeans_max_k"),
             (r#"{"kmeans_max_iterations": 0}"#, "kmeans_max_iterations"),

@@ -627,10 +627,6 @@ impl AreaGraph {
             .filter(|&n| self.graph[n].level == NodeLevel::Area(level))
             .collect()
     }
-    /// The source-level nodes (level l* of the configuration).
-    pub fn source_nodes(&self) -> Vec<NodeIndex> {
-        self.nodes_at_level(self.config.source_level)
-    }
     /// Parents of `n` (targets of its inclusion edges), ascending.
     pub fn parents(&self, n: NodeIndex) -> Vec<NodeIndex> {
         self.related(n, Direction::Outgoing, Relation::Inclusion)

@@ -84,8 +84,10 @@ pub fn run(_args: Args) -> anyhow::Result<()> {
     if model.exists {
         match mesa_similarity::ModelCard::load(&model.path) {
             Ok(card) => println!(
-                "  card: default backend {}, feature mode {:?}",
-                card.best_backend, card.best_feature_mode
+                "  card: backbone {}, head {} layers; pipeline default backend {} (mesa::defaults)",
+                card.backbone,
+                card.head.n_layers,
+                mesa::defaults::SIMILARITY.name()
             ),
             Err(e) => {
                 println!("  card: UNREADABLE ({e})");

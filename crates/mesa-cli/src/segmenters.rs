@@ -15,7 +15,8 @@ pub struct SegmenterArgs {
     #[arg(long, value_enum)]
     pub segmenter: Option<SegmenterKind>,
     /// SAM: prompt points per side of the grid (SAM's default 32; 16 is about 4× faster).
-    #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u32).range(1..=128))]
+    #[arg(long, default_value_t = mesa::defaults::SAM_POINTS_PER_SIDE,
+          value_parser = clap::value_parser!(u32).range(1..=128))]
     pub sam_points_per_side: u32,
     /// SAM weights (safetensors). Default: `mobile_sam.safetensors` looked up in
     /// $MESA_WEIGHTS_DIR, $MESA_HOME/weights, the XDG data folder, next to the executable and

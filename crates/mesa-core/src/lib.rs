@@ -24,7 +24,4 @@ pub use error::CoreError;
 pub use frame::{Affine2, Size, DEFAULT_GRAPH_FRAME};
 pub use image::RgbImage;
 pub use mask::{Mask, Masks, PixelBox};
-pub use traits::{
-    AreaImageRef, AreaPixels, AreaSimilarity, Correspondence, ImageSide, NodeMasks, PointMatcher,
-    Segment,
-};
+pub use traits::{AreaImageRef, AreaSimilarity, Correspondence, ImageSide, PointMatcher, Segment};

@@ -54,7 +54,7 @@ fn matches_translated_area_graphs() {
         .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
         .unwrap();
     assert_eq!(out.stats.nodes0, g0.node_count());
-    assert_eq!(out.stats.sources0, g0.source_nodes().len());
+    assert_eq!(out.stats.sources0, g0.nodes_at_level(MatcherConfig::default().source_level).len());
     assert!(out.stats.sources0 >= 4, "{:?}", out.stats);
     // Every source whose shifted box exists in G¹ finds it.
     let boxes1: Vec<BoxF> = g1
@@ -63,7 +63,7 @@ fn matches_translated_area_graphs() {
         .map(|&id| AreaGraphView::box_in_graph(&g1, id))
         .collect();
     let mut expected = 0;
-    for src in g0.source_nodes() {
+    for src in g0.nodes_at_level(MatcherConfig::default().source_level) {
         let truth = warp.apply_box(&g0.node(src).box_in_graph);
         if !boxes1.iter().any(|b| b.iou(&truth) > 0.99) {
             continue;

@@ -78,6 +78,7 @@ impl GrayImage {
 
 /// How an area's box becomes the crop of its area image.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct AreaImageConfig {
     /// Side of the square area image fed to the backbone (multiple of 32; 320 → 40×40 patches).
     pub area_px: u32,

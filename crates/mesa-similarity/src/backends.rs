@@ -342,6 +342,7 @@ pub fn descriptor_raw(desc0: &Tensor, desc1: &Tensor) -> f32 {
 
 /// Coverage-backend settings.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct CoverageConfig {
     /// Minimum cosine of a mutual-NN patch match (0.8).
     pub min_cosine: f64,
@@ -579,7 +580,7 @@ pub struct LearnedSimilarity<B: DenseBackbone> {
 
 impl<B: DenseBackbone> LearnedSimilarity<B> {
     /// Prepares the backend for one image pair; the area config and calibration come from the
-    /// model card (override the calibration with [`LearnedSimilarity::with_calibration`]).
+    /// model card.
     pub fn new(
         backbone: B,
         model: Arc<LearnedModel>,
@@ -640,12 +641,6 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
         self.head_pairs
     }
 
-    /// Replaces the calibration.
-    pub fn with_calibration(mut self, calibration: Calibration) -> Self {
-        self.calibration = calibration;
-        self
-    }
-
     /// Raw scores `mean(σ⁰)·mean(σ¹)`, batched `self.batch` pairs per head forward.
     pub fn raw_scores(
         &mut self,
@@ -667,7 +662,7 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
             let shares: Option<Vec<f32>> = self.head_points().map(|p| {
                 boxes
                     .iter()
-                    .map(|(a, b)| p.match_share(a, b, DEFAULT_MATCH_SHARE_KAPPA, 0.0).0)
+                    .map(|(a, b)| p.match_share(a, b, DEFAULT_MATCH_SHARE_KAPPA).0)
                     .collect()
             });
             kept.retain(|&i| {
@@ -728,39 +723,6 @@ impl<B: DenseBackbone> LearnedSimilarity<B> {
             out[i] = s;
         }
         Ok(out)
-    }
-
-    /// Per-patch activity maps (σ⁰, σ¹) of one pair, `grid × grid` row-major.
-    pub fn activity_maps(
-        &mut self,
-        pair: &(AreaImageRef, AreaImageRef),
-    ) -> Result<(Vec<f32>, Vec<f32>), SimilarityError> {
-        check_pairs(std::slice::from_ref(pair))?;
-        self.features.ensure(&[pair.0, pair.1])?;
-        let g = self.features.area_config().grid() as i64;
-        let d0 = self.features.get(&pair.0)?.unsqueeze(0);
-        let d1 = self.features.get(&pair.1)?.unsqueeze(0);
-        let channels = match self.head_points() {
-            Some(p) => Some(point_channel_tensors(
-                p,
-                &[self.features.box_pair(pair)?],
-                g,
-            )),
-            None => None,
-        };
-        let (s0, s1, _) = tch::no_grad(|| {
-            self.model.head.activity_with_points(
-                &d0,
-                &d1,
-                (g, g),
-                (g, g),
-                channels.as_ref().map(|(c0, c1)| (c0, c1)),
-            )
-        });
-        Ok((
-            Vec::try_from(s0.flatten(0, -1))?,
-            Vec::try_from(s1.flatten(0, -1))?,
-        ))
     }
 }
 

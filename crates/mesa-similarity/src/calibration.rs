@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 /// How raw scores are mapped to calibrated scores.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "snake_case")]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum Calibration {
     /// Raw scores, clamped to [0, 1].
     Identity,

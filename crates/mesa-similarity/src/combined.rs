@@ -6,7 +6,7 @@
 //! Every backend is calibrated so that a true match scores near 1 and a non-match near 0, so
 //! the maximum keeps each backend's confident matches: `Sim(a, b) = max_k Sim_k(a, b)`.
 
-use mesa_core::{AreaImageRef, AreaPixels, AreaSimilarity, CoreError, ImageSide};
+use mesa_core::{AreaImageRef, AreaSimilarity, CoreError};
 
 /// The elementwise maximum of several [`AreaSimilarity`] backends (see the module docs).
 pub struct MaxSimilarity {
@@ -55,17 +55,6 @@ impl AreaSimilarity for MaxSimilarity {
             .into_iter()
             .map(|s| if s.is_finite() { s } else { 0.0 })
             .collect())
-    }
-
-    fn set_area_pixels(
-        &mut self,
-        side: ImageSide,
-        areas: &AreaPixels<'_>,
-    ) -> Result<(), CoreError> {
-        for part in &mut self.parts {
-            part.set_area_pixels(side, areas)?;
-        }
-        Ok(())
     }
 }
 

@@ -11,6 +11,7 @@ use crate::SimilarityError;
 
 /// Shape of the head; stored in the model card.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct HeadConfig {
     /// Backbone descriptor width (XFeat: 64).
     pub descriptor_dim: i64,

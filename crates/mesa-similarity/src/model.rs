@@ -66,9 +66,13 @@ fn check_calibration(
     })
 }
 
-/// The model card (JSON). Fields the runtime needs are typed; the training record and measured
-/// figures are free-form JSON.
+/// The model card (JSON): what the model is (backbone, area image, head shape), its
+/// calibrations and its measured figures. Fields the runtime needs are typed; the training
+/// record and measured figures are free-form JSON. Unknown keys are refused (a misspelt field
+/// is an error, not a silent default). What the pipeline does with a model (its default
+/// backend, feature mode, thresholds) is the pipeline's policy, not the card's.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ModelCard {
     /// Always [`CARD_FORMAT`].
     pub format: String,
@@ -88,13 +92,14 @@ pub struct ModelCard {
     /// validation pairs lack. Refitting (`train_similarity --eval-only`) leaves these untouched.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub matcher_calibration: BTreeMap<String, MatcherCalibration>,
-    /// Backend that scored best on the held-out evaluation (the `mesa match` default).
+    /// Backend that scored best on this model's held-out evaluation (a measured record; the
+    /// pipeline's default backend is its own policy).
     pub best_backend: String,
     /// Feature mode the head was trained for (its area descriptors come from per-area passes or
     /// from the shared whole-image map).
     #[serde(default)]
     pub feature_mode: crate::backends::FeatureMode,
-    /// Feature mode of the best backend on the held-out evaluation (the `mesa match` default).
+    /// Feature mode of the best backend on the held-out evaluation (a measured record).
     #[serde(default)]
     pub best_feature_mode: crate::backends::FeatureMode,
     /// Training record: data, steps, loss, wall time, machine, exact command …
@@ -103,10 +108,14 @@ pub struct ModelCard {
     pub validation: serde_json::Value,
     /// Held-out evaluation per set and backend.
     pub evaluation: serde_json::Value,
+    /// How the best backend was chosen (figures, date, machine); free-form.
+    #[serde(default, skip_serializing_if = "serde_json::Value::is_null")]
+    pub default_choice: serde_json::Value,
 }
 
 /// A calibration chosen at the level of the area matcher, with how it was chosen.
 #[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct MatcherCalibration {
     /// The map.
     pub calibration: Calibration,
@@ -400,6 +409,7 @@ pub fn blank_card(backbone: &str, area: AreaImageConfig, head: HeadConfig) -> Mo
         training: serde_json::Value::Null,
         validation: serde_json::Value::Null,
         evaluation: serde_json::Value::Null,
+        default_choice: serde_json::Value::Null,
     }
 }
 
@@ -461,6 +471,24 @@ mod tests {
                 ModelCard::load(&e.path()).unwrap();
             }
         }
+    }
+
+    /// A misspelt or unknown key, at the top of the card, is refused naming it.
+    #[test]
+    fn unknown_card_keys_are_refused() {
+        let dir = temp_dir("unknown-key");
+        let mut card = base_card();
+        card["best_backnd"] = json!("learned");
+        std::fs::write(dir.join(CARD_FILE), card.to_string()).unwrap();
+        let e = ModelCard::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("best_backnd") && e.contains(CARD_FILE), "{e}");
+        // Inside a section too.
+        let mut card = base_card();
+        card["head"]["n_layer"] = json!(2);
+        std::fs::write(dir.join(CARD_FILE), card.to_string()).unwrap();
+        let e = ModelCard::load(&dir).unwrap_err().to_string();
+        assert!(e.contains("n_layer"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     /// Each bad card field → the error names the card file and the field (no panic).

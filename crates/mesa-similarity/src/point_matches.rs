@@ -18,19 +18,12 @@
 //! weight) keeps an area with one or two matches from scoring 1 on no evidence. An area no match
 //! touches scores 0, so the ABN can prune it.
 //!
-//! Matches only exist where there is texture, so the share alone cannot tell a box from a box
-//! several times larger that holds the same textured part (a checkered object with bare wall
-//! around it). The **box agreement** term measures that: the linking matches (≥ 3) fit a
-//! similarity transform `T` (scale, rotation, translation; least squares), box a mapped by `T`
-//! (clipped to image 1's frame when known) is compared with b and box b mapped by `T⁻¹` with a,
-//! and `Sim = √(σ⁰·σ¹) · (√(IoU₁ · IoU₀))^γ` with γ = `box_consistency` (default 0: off; see
-//! `docs/similarity.md` for why). Pairs with fewer than 3 linking matches keep the share alone.
+//! (A box-agreement factor and counting only the matches on the masks' pixels were measured
+//! and rejected; `docs/similarity.md` says why.)
 
 use std::collections::HashMap;
 
-use mesa_core::{
-    AreaImageRef, AreaPixels, AreaSimilarity, BoxF, CoreError, Correspondence, ImageSide, Size,
-};
+use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, Correspondence, ImageSide, Size};
 use serde::{Deserialize, Serialize};
 
 use crate::{Calibration, SimilarityError};
@@ -153,41 +146,6 @@ impl PointMatchEvidence {
         MatchSet::from_fn(points.len(), |i| inside(b, &points[i]))
     }
 
-    /// The matches whose point in image `side` lies inside `b` and on one of the masks of
-    /// `mask_ids` (`hits`: which masks each match point lies on, from [`Self::mask_hits`]); an
-    /// empty `mask_ids` means the whole box.
-    pub fn in_area(
-        &self,
-        side: ImageSide,
-        b: &BoxF,
-        mask_ids: &[usize],
-        hits: &MaskHits,
-    ) -> MatchSet {
-        let points = self.points(side);
-        if mask_ids.is_empty() {
-            return self.in_box(side, b);
-        }
-        let wanted = MatchSet::from_indices(hits.mask_count, mask_ids);
-        MatchSet::from_fn(points.len(), |i| {
-            inside(b, &points[i]) && hits.per_match.get(i).is_some_and(|h| h.intersects(&wanted))
-        })
-    }
-
-    /// For every match point in image `side`, the masks of `pixels` holding a pixel within
-    /// `margin_px` of it.
-    pub fn mask_hits(&self, side: ImageSide, pixels: &AreaPixels<'_>, margin_px: f32) -> MaskHits {
-        let points = self.points(side);
-        let n = pixels.masks.len();
-        let per_match = points
-            .iter()
-            .map(|&p| MatchSet::from_fn(n, |m| pixels.mask_contains(m, p, margin_px)))
-            .collect();
-        MaskHits {
-            mask_count: n,
-            per_match,
-        }
-    }
-
     /// Per-patch point-match channels of an area pair, the input of a head with
     /// [`crate::HeadConfig::point_evidence`]: each box is cut into `grid × grid` cells
     /// (row-major, the layout of the shared-map descriptors); for side 0, `w_all` is the weight
@@ -220,69 +178,25 @@ impl PointMatchEvidence {
         ]
     }
 
-    /// Raw match-share similarity `(Sim, σ⁰, σ¹)` of an area pair with pseudo-count `kappa` and
-    /// box-agreement exponent `gamma` (see the module docs; `gamma = 0`: the share alone).
-    pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32, gamma: f32) -> (f32, f32, f32) {
+    /// Raw match-share similarity `(Sim, σ⁰, σ¹)` of an area pair with pseudo-count `kappa` (see
+    /// the module docs).
+    pub fn match_share(&self, box0: &BoxF, box1: &BoxF, kappa: f32) -> (f32, f32, f32) {
         let (a, b) = (
             self.in_box(ImageSide::First, box0),
             self.in_box(ImageSide::Second, box1),
         );
-        self.share_of_sets(&a, &b, box0, box1, kappa, gamma)
+        self.share_of_sets(&a, &b, kappa)
     }
 
-    /// [`Self::match_share`] for the matches `a` that start in area a (box `box0`) and `b` that
-    /// end in area b (box `box1`).
-    pub fn share_of_sets(
-        &self,
-        a: &MatchSet,
-        b: &MatchSet,
-        box0: &BoxF,
-        box1: &BoxF,
-        kappa: f32,
-        gamma: f32,
-    ) -> (f32, f32, f32) {
-        let links = a.and(b);
-        let ab = self.weight_of(&links);
+    /// [`Self::match_share`] for the matches `a` that start in area a and `b` that end in area b.
+    pub fn share_of_sets(&self, a: &MatchSet, b: &MatchSet, kappa: f32) -> (f32, f32, f32) {
+        let ab = self.weight_of(&a.and(b));
         if ab <= 0.0 {
             return (0.0, 0.0, 0.0);
         }
         let s0 = (ab / (self.weight_of(a) + kappa)).min(1.0);
         let s1 = (ab / (self.weight_of(b) + kappa)).min(1.0);
-        let share = (s0 * s1).sqrt();
-        let agreement = if gamma > 0.0 {
-            self.agreement_of_links(&links, box0, box1)
-                .map_or(1.0, |g| g.powf(gamma))
-        } else {
-            1.0
-        };
-        (share * agreement, s0, s1)
-    }
-
-    /// `√(IoU(T(box0), box1) · IoU(T⁻¹(box1), box0))` for the similarity transform `T` fitted
-    /// to the matches that link the two boxes; `None` with fewer than 3 linking matches or a
-    /// degenerate fit.
-    pub fn box_agreement(&self, box0: &BoxF, box1: &BoxF) -> Option<f32> {
-        let links = self
-            .in_box(ImageSide::First, box0)
-            .and(&self.in_box(ImageSide::Second, box1));
-        self.agreement_of_links(&links, box0, box1)
-    }
-
-    fn agreement_of_links(&self, links: &MatchSet, box0: &BoxF, box1: &BoxF) -> Option<f32> {
-        let links: Vec<([f32; 2], [f32; 2])> =
-            links.iter().map(|i| (self.xy0[i], self.xy1[i])).collect();
-        if links.len() < 3 {
-            return None;
-        }
-        let t = Similarity2::fit(&links)?;
-        let inv = t.inverse()?;
-        let clip = |b: BoxF, side: usize| match self.frames {
-            Some(f) => b.clamp_to(f[side]),
-            None => b,
-        };
-        let iou1 = clip(t.apply_box(box0), 1).iou(box1);
-        let iou0 = clip(inv.apply_box(box1), 0).iou(box0);
-        Some((iou0 * iou1).max(0.0).sqrt())
+        ((s0 * s1).sqrt(), s0, s1)
     }
 }
 
@@ -304,15 +218,6 @@ impl MatchSet {
         Self { words }
     }
 
-    /// The given indices (those ≥ `n` are left out).
-    pub fn from_indices(n: usize, indices: &[usize]) -> Self {
-        let mut words = vec![0u64; n.div_ceil(64)];
-        for &i in indices.iter().filter(|&&i| i < n) {
-            words[i / 64] |= 1 << (i % 64);
-        }
-        Self { words }
-    }
-
     /// The indices in both sets.
     pub fn and(&self, other: &Self) -> Self {
         Self {
@@ -323,11 +228,6 @@ impl MatchSet {
                 .map(|(a, b)| a & b)
                 .collect(),
         }
-    }
-
-    /// Whether the two sets share an index.
-    pub fn intersects(&self, other: &Self) -> bool {
-        self.words.iter().zip(&other.words).any(|(a, b)| a & b != 0)
     }
 
     /// Number of indices in the set.
@@ -353,100 +253,6 @@ impl MatchSet {
                 Some(k * 64 + bit)
             })
         })
-    }
-}
-
-/// For every match point of one image, the input masks it lies on
-/// ([`PointMatchEvidence::mask_hits`]).
-#[derive(Debug, Clone, PartialEq, Default)]
-pub struct MaskHits {
-    mask_count: usize,
-    per_match: Vec<MatchSet>,
-}
-
-/// `x' = [a −b; b a]·x + t`: scale `√(a² + b²)`, rotation `atan2(b, a)`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Similarity2 {
-    a: f32,
-    b: f32,
-    tx: f32,
-    ty: f32,
-}
-
-impl Similarity2 {
-    /// Least-squares fit to `(from, to)` point pairs (closed form); `None` when the source
-    /// points (nearly) coincide.
-    fn fit(pairs: &[([f32; 2], [f32; 2])]) -> Option<Self> {
-        let n = pairs.len() as f64;
-        let (mut c0, mut c1) = ([0f64; 2], [0f64; 2]);
-        for (p, q) in pairs {
-            c0[0] += p[0] as f64;
-            c0[1] += p[1] as f64;
-            c1[0] += q[0] as f64;
-            c1[1] += q[1] as f64;
-        }
-        c0 = [c0[0] / n, c0[1] / n];
-        c1 = [c1[0] / n, c1[1] / n];
-        let (mut sxx, mut dot, mut cross) = (0f64, 0f64, 0f64);
-        for (p, q) in pairs {
-            let (x, y) = (p[0] as f64 - c0[0], p[1] as f64 - c0[1]);
-            let (u, v) = (q[0] as f64 - c1[0], q[1] as f64 - c1[1]);
-            sxx += x * x + y * y;
-            dot += x * u + y * v;
-            cross += x * v - y * u;
-        }
-        // Points closer than ~1 px to their centroid on average give no scale.
-        if !(sxx > n) {
-            return None;
-        }
-        let (a, b) = (dot / sxx, cross / sxx);
-        let t = Self {
-            a: a as f32,
-            b: b as f32,
-            tx: (c1[0] - (a * c0[0] - b * c0[1])) as f32,
-            ty: (c1[1] - (b * c0[0] + a * c0[1])) as f32,
-        };
-        (t.a.is_finite() && t.b.is_finite() && t.tx.is_finite() && t.ty.is_finite()).then_some(t)
-    }
-
-    fn apply(&self, p: [f32; 2]) -> [f32; 2] {
-        [
-            self.a * p[0] - self.b * p[1] + self.tx,
-            self.b * p[0] + self.a * p[1] + self.ty,
-        ]
-    }
-
-    /// The transform's inverse; `None` for a zero scale.
-    fn inverse(&self) -> Option<Self> {
-        let d = self.a * self.a + self.b * self.b;
-        if !(d > 1e-12) {
-            return None;
-        }
-        let (a, b) = (self.a / d, -self.b / d);
-        Some(Self {
-            a,
-            b,
-            tx: -(a * self.tx - b * self.ty),
-            ty: -(b * self.tx + a * self.ty),
-        })
-    }
-
-    /// The bounding box of the four mapped corners.
-    fn apply_box(&self, r: &BoxF) -> BoxF {
-        let corners = [
-            self.apply([r.x0, r.y0]),
-            self.apply([r.x1, r.y0]),
-            self.apply([r.x0, r.y1]),
-            self.apply([r.x1, r.y1]),
-        ];
-        let (mut x0, mut y0, mut x1, mut y1) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
-        for c in corners {
-            x0 = x0.min(c[0]);
-            y0 = y0.min(c[1]);
-            x1 = x1.max(c[0]);
-            y1 = y1.max(c[1]);
-        }
-        BoxF::new(x0, y0, x1, y1)
     }
 }
 
@@ -478,32 +284,7 @@ pub struct MatchShareConfig {
     pub kappa: f32,
     /// Raw → calibrated map.
     pub calibration: Calibration,
-    /// Exponent γ of the box-agreement factor (0: off).
-    #[serde(default = "default_box_consistency")]
-    pub box_consistency: f32,
-    /// Count a match point in an area only when it lies on the area's masks (within
-    /// `mask_margin_px`), not anywhere in its box; needs [`AreaSimilarity::set_area_pixels`]
-    /// (areas without pixels fall back to their boxes).
-    #[serde(default)]
-    pub area_pixels: bool,
-    /// How far (graph-frame px, Chebyshev) from a mask a match point still counts as on it.
-    #[serde(default = "default_mask_margin_px")]
-    pub mask_margin_px: f32,
 }
-
-fn default_mask_margin_px() -> f32 {
-    DEFAULT_MASK_MARGIN_PX
-}
-
-/// Default [`MatchShareConfig::mask_margin_px`]: keypoints sit on edges, often a mask's border.
-pub const DEFAULT_MASK_MARGIN_PX: f32 = 2.0;
-
-fn default_box_consistency() -> f32 {
-    DEFAULT_BOX_CONSISTENCY
-}
-
-/// Default [`MatchShareConfig::box_consistency`].
-pub const DEFAULT_BOX_CONSISTENCY: f32 = 0.0;
 
 /// Default [`MatchShareConfig::kappa`]: one full-confidence match.
 pub const DEFAULT_MATCH_SHARE_KAPPA: f32 = 1.0;
@@ -513,28 +294,13 @@ impl Default for MatchShareConfig {
         Self {
             kappa: DEFAULT_MATCH_SHARE_KAPPA,
             calibration: Calibration::Identity,
-            box_consistency: DEFAULT_BOX_CONSISTENCY,
-            area_pixels: false,
-            mask_margin_px: DEFAULT_MASK_MARGIN_PX,
         }
     }
 }
 
 impl MatchShareConfig {
-    /// Checks the values (κ and γ finite and ≥ 0).
+    /// Checks the values (κ finite and ≥ 0).
     pub fn validate(&self) -> Result<(), SimilarityError> {
-        if !(self.box_consistency.is_finite() && self.box_consistency >= 0.0) {
-            return Err(SimilarityError::BadParameter {
-                name: "box_consistency",
-                message: format!("{} is not a finite number ≥ 0", self.box_consistency),
-            });
-        }
-        if !(self.mask_margin_px.is_finite() && (0.0..=64.0).contains(&self.mask_margin_px)) {
-            return Err(SimilarityError::BadParameter {
-                name: "mask_margin_px",
-                message: format!("{} is not a finite number in [0, 64]", self.mask_margin_px),
-            });
-        }
         if !(self.kappa.is_finite() && self.kappa >= 0.0) {
             return Err(SimilarityError::BadParameter {
                 name: "kappa",
@@ -550,8 +316,8 @@ pub struct MatchShareSimilarity {
     evidence: PointMatchEvidence,
     config: MatchShareConfig,
     name: String,
-    /// Per image: node id → the matches whose point in that image lies in the area (on its
-    /// pixels once `set_area_pixels` gave them, else in its box), computed once per node.
+    /// Per image: node id → the matches whose point in that image lies in the area's box,
+    /// computed once per node.
     members: [HashMap<usize, MatchSet>; 2],
 }
 
@@ -592,14 +358,7 @@ impl MatchShareSimilarity {
             .map(|(a, b)| {
                 let set = |r: &AreaImageRef| &self.members[side_index(r.side)][&r.node];
                 self.evidence
-                    .share_of_sets(
-                        set(a),
-                        set(b),
-                        &a.box_in_graph,
-                        &b.box_in_graph,
-                        self.config.kappa,
-                        self.config.box_consistency,
-                    )
+                    .share_of_sets(set(a), set(b), self.config.kappa)
                     .0
             })
             .collect()
@@ -621,32 +380,6 @@ impl AreaSimilarity for MatchShareSimilarity {
         let _span = tracing::info_span!("similarity_match_share", pairs = pairs.len()).entered();
         let raw = self.raw_scores(pairs);
         Ok(self.config.calibration.apply(&raw))
-    }
-
-    fn set_area_pixels(
-        &mut self,
-        side: ImageSide,
-        areas: &AreaPixels<'_>,
-    ) -> Result<(), CoreError> {
-        if !self.config.area_pixels {
-            return Ok(());
-        }
-        let _span =
-            tracing::info_span!("match_share_area_pixels", nodes = areas.nodes.len()).entered();
-        let hits = self
-            .evidence
-            .mask_hits(side, areas, self.config.mask_margin_px);
-        self.members[side_index(side)] = areas
-            .nodes
-            .iter()
-            .map(|n| {
-                let set = self
-                    .evidence
-                    .in_area(side, &n.box_in_graph, &n.mask_ids, &hits);
-                (n.node, set)
-            })
-            .collect();
-        Ok(())
     }
 }
 
@@ -765,126 +498,13 @@ mod tests {
         let larger = BoxF::new(100.0, 50.0, 300.0, 250.0);
         let smaller = BoxF::new(100.0, 50.0, 150.0, 100.0);
         let elsewhere = BoxF::new(200.0, 150.0, 300.0, 250.0);
-        let s = |b: &BoxF| ev.match_share(&a, b, 0.0, 0.0).0;
+        let s = |b: &BoxF| ev.match_share(&a, b, 0.0).0;
         assert!((s(&same) - 1.0).abs() < 1e-6);
         // A target 4× the size that contains the counterpart: σ⁰ = 1, σ¹ = 1/4.
         assert!((s(&larger) - 0.5).abs() < 1e-6, "{}", s(&larger));
         // A target a quarter the size inside it: 2×2 of a's 5×5 points, σ⁰ = 4/25, σ¹ = 1.
         assert!((s(&smaller) - 0.4).abs() < 1e-6, "{}", s(&smaller));
         assert_eq!(s(&elsewhere), 0.0);
-    }
-
-    /// A mask of `frame` set on the pixels where `f` holds.
-    fn mask_where(frame: Size, f: impl Fn(u32, u32) -> bool) -> mesa_core::Mask {
-        let full: Vec<bool> = (0..frame.height)
-            .flat_map(|y| (0..frame.width).map(move |x| (x, y)))
-            .map(|(x, y)| f(x, y))
-            .collect();
-        mesa_core::Mask::from_full(frame, &full).unwrap()
-    }
-
-    #[test]
-    fn area_pixels_count_only_the_matches_on_the_masks() {
-        let ev = translated_grid();
-        // Masks at half the graph frame's resolution (the membership test scales points).
-        let graph_frame = Size::new(400, 300);
-        let frame = Size::new(200, 150);
-        let mut masks = mesa_core::Masks::new(frame);
-        // Mask 0: the left half of the box [0, 100)² (graph x < 50 → mask x < 25).
-        masks.push(mask_where(frame, |x, y| x < 25 && y < 50), None, None);
-        // Mask 1: a diagonal band.
-        masks.push(
-            mask_where(frame, |x, y| (x as i32 - y as i32).abs() < 6),
-            None,
-            None,
-        );
-        let nodes = vec![
-            mesa_core::NodeMasks {
-                node: 7,
-                box_in_graph: BoxF::new(0.0, 0.0, 100.0, 100.0),
-                mask_ids: vec![0],
-            },
-            mesa_core::NodeMasks {
-                node: 8,
-                box_in_graph: BoxF::new(0.0, 0.0, 200.0, 200.0),
-                mask_ids: vec![0, 1],
-            },
-            mesa_core::NodeMasks {
-                node: 9,
-                box_in_graph: BoxF::new(0.0, 0.0, 100.0, 100.0),
-                mask_ids: vec![],
-            },
-        ];
-        let pixels = AreaPixels {
-            masks: &masks,
-            graph_frame,
-            nodes: &nodes,
-        };
-        for margin in [0.0f32, 2.0, 7.0] {
-            let hits = ev.mask_hits(ImageSide::First, &pixels, margin);
-            for n in &nodes {
-                let set = ev.in_area(ImageSide::First, &n.box_in_graph, &n.mask_ids, &hits);
-                // Brute force: in the box and a mask pixel within `margin` graph-frame px.
-                let expected = MatchSet::from_fn(ev.len(), |i| {
-                    let p = ev.xy0[i];
-                    if !inside(&n.box_in_graph, &p) {
-                        return false;
-                    }
-                    if n.mask_ids.is_empty() {
-                        return true;
-                    }
-                    n.mask_ids.iter().any(|&m| {
-                        let mask = &masks.entries[m].mask;
-                        (0..frame.height).any(|y| {
-                            (0..frame.width).any(|x| {
-                                let (gx0, gx1) = (2.0 * x as f32, 2.0 * x as f32 + 2.0);
-                                let (gy0, gy1) = (2.0 * y as f32, 2.0 * y as f32 + 2.0);
-                                mask.get(x, y)
-                                    && p[0] + margin >= gx0
-                                    && p[0] - margin < gx1
-                                    && p[1] + margin >= gy0
-                                    && p[1] - margin < gy1
-                            })
-                        })
-                    })
-                });
-                assert_eq!(set, expected, "node {} margin {margin}", n.node);
-            }
-        }
-        // Node 7 with margin 0: grid points x ∈ {10, 30}, y < 100 → 2 × 5.
-        let hits = ev.mask_hits(ImageSide::First, &pixels, 0.0);
-        assert_eq!(
-            ev.in_area(ImageSide::First, &nodes[0].box_in_graph, &[0], &hits)
-                .len(),
-            10
-        );
-
-        // The backend uses the pixels only when asked to.
-        let target = area(ImageSide::Second, 0, BoxF::new(100.0, 50.0, 200.0, 150.0));
-        let source = area(ImageSide::First, 7, nodes[0].box_in_graph);
-        let config = MatchShareConfig {
-            kappa: 0.0,
-            area_pixels: true,
-            mask_margin_px: 0.0,
-            ..MatchShareConfig::default()
-        };
-        let mut on = MatchShareSimilarity::new(ev.clone(), config, "lighterglue").unwrap();
-        on.set_area_pixels(ImageSide::First, &pixels).unwrap();
-        let mut off = MatchShareSimilarity::new(
-            ev.clone(),
-            MatchShareConfig {
-                area_pixels: false,
-                ..config
-            },
-            "lighterglue",
-        )
-        .unwrap();
-        off.set_area_pixels(ImageSide::First, &pixels).unwrap();
-        // Box: all 25 of a's matches land in the target (Sim 1). Pixels: the 10 on the mask
-        // all land there (σ⁰ = 1) but are 10 of the target's 25 (σ¹ = 0.4).
-        assert!((off.score(&[(source, target)]).unwrap()[0] - 1.0).abs() < 1e-6);
-        let s = on.score(&[(source, target)]).unwrap()[0];
-        assert!((s - 0.4f32.sqrt()).abs() < 1e-6, "{s}");
     }
 
     #[test]
@@ -896,22 +516,18 @@ mod tests {
         let b = MatchSet::from_fn(n, |i| other[i]);
         let listed: Vec<usize> = (0..n).filter(|&i| bits[i]).collect();
         assert_eq!(a.iter().collect::<Vec<_>>(), listed);
-        assert_eq!(MatchSet::from_indices(n, &listed), a);
         assert_eq!(a.len(), listed.len());
         let both: Vec<usize> = (0..n).filter(|&i| bits[i] && other[i]).collect();
         assert_eq!(a.and(&b).iter().collect::<Vec<_>>(), both);
-        assert_eq!(a.intersects(&b), !both.is_empty());
         assert!(MatchSet::from_fn(n, |_| false).is_empty());
-        // Indices out of range are left out.
-        assert!(MatchSet::from_indices(3, &[5]).is_empty());
     }
 
     #[test]
     fn kappa_damps_areas_with_few_matches() {
         let ev = PointMatchEvidence::new(vec![[5.0, 5.0]], vec![[5.0, 5.0]], vec![1.0]).unwrap();
         let b = BoxF::new(0.0, 0.0, 10.0, 10.0);
-        assert_eq!(ev.match_share(&b, &b, 0.0, 0.0).0, 1.0);
-        let damped = ev.match_share(&b, &b, 2.0, 0.0).0;
+        assert_eq!(ev.match_share(&b, &b, 0.0).0, 1.0);
+        let damped = ev.match_share(&b, &b, 2.0).0;
         assert!((damped - 1.0 / 3.0).abs() < 1e-6, "{damped}");
     }
 
@@ -951,97 +567,5 @@ mod tests {
         assert!(
             MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue").is_err()
         );
-        let d = MatchShareConfig::default();
-        let mut bad_fields = Vec::new();
-        for gamma in [f32::NAN, -0.5] {
-            bad_fields.push((
-                MatchShareConfig {
-                    box_consistency: gamma,
-                    ..d
-                },
-                "box_consistency",
-            ));
-        }
-        for margin in [f32::NAN, -1.0, 100.0] {
-            bad_fields.push((
-                MatchShareConfig {
-                    mask_margin_px: margin,
-                    ..d
-                },
-                "mask_margin_px",
-            ));
-        }
-        for (bad, field) in bad_fields {
-            let e = MatchShareSimilarity::new(PointMatchEvidence::default(), bad, "lighterglue");
-            assert!(
-                e.as_ref().is_err_and(|e| e.to_string().contains(field)),
-                "{bad:?}"
-            );
-        }
-    }
-
-    #[test]
-    fn similarity_fit_recovers_a_known_transform_and_its_inverse() {
-        // Scale 1.5, rotation 30°, translation (40, −20).
-        let (sc, th) = (1.5f32, 30f32.to_radians());
-        let (a, b) = (sc * th.cos(), sc * th.sin());
-        let truth = Similarity2 {
-            a,
-            b,
-            tx: 40.0,
-            ty: -20.0,
-        };
-        let pairs: Vec<_> = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [7.0, 3.0]]
-            .iter()
-            .map(|&p| (p, truth.apply(p)))
-            .collect();
-        let fit = Similarity2::fit(&pairs).unwrap();
-        for (x, y) in [(fit.a, a), (fit.b, b), (fit.tx, 40.0), (fit.ty, -20.0)] {
-            assert!((x - y).abs() < 1e-4, "{fit:?}");
-        }
-        let back = fit.inverse().unwrap().apply(fit.apply([3.0, 4.0]));
-        assert!((back[0] - 3.0).abs() < 1e-4 && (back[1] - 4.0).abs() < 1e-4);
-        // Coincident points have no scale.
-        assert!(Similarity2::fit(&[([1.0, 1.0], [2.0, 2.0]); 3]).is_none());
-    }
-
-    #[test]
-    fn box_agreement_penalises_a_box_much_larger_than_its_textured_part() {
-        // Matches only on a 5×5 textured patch at (100..200)² in image 0 → (300..400)² in 1.
-        let mut xy0 = Vec::new();
-        let mut xy1 = Vec::new();
-        for y in 0..5 {
-            for x in 0..5 {
-                let p = [110.0 + 20.0 * x as f32, 110.0 + 20.0 * y as f32];
-                xy0.push(p);
-                xy1.push([p[0] + 200.0, p[1] + 200.0]);
-            }
-        }
-        let ev = PointMatchEvidence::new(xy0, xy1, vec![1.0; 25])
-            .unwrap()
-            .with_frames(Size::new(640, 480), Size::new(640, 480));
-        let tight0 = BoxF::new(100.0, 100.0, 200.0, 200.0);
-        let tight1 = BoxF::new(300.0, 300.0, 400.0, 400.0);
-        // The patch with bare wall around it: 4× the area in image 0.
-        let loose0 = BoxF::new(50.0, 50.0, 250.0, 250.0);
-        let share = |b0: &BoxF, g: f32| ev.match_share(b0, &tight1, 0.0, g).0;
-        // Without the agreement term both score 1; with it the tight pair still does.
-        assert!((share(&tight0, 0.0) - 1.0).abs() < 1e-6);
-        assert!((share(&loose0, 0.0) - 1.0).abs() < 1e-6);
-        assert!((share(&tight0, 0.5) - 1.0).abs() < 1e-4);
-        // T(loose0) has IoU 1/4 with tight1 and T⁻¹(tight1) IoU 1/4 with loose0: √(1/4) = 0.5.
-        assert!(
-            (share(&loose0, 0.5) - 0.5).abs() < 1e-3,
-            "{}",
-            share(&loose0, 0.5)
-        );
-        // Fewer than 3 linking matches: the share alone.
-        let few = PointMatchEvidence::new(
-            vec![[110.0, 110.0], [150.0, 150.0]],
-            vec![[310.0, 310.0], [350.0, 350.0]],
-            vec![1.0; 2],
-        )
-        .unwrap();
-        assert_eq!(few.box_agreement(&loose0, &tight1), None);
     }
 }

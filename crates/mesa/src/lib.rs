@@ -19,13 +19,11 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use mesa_area_graph::{AreaGraph, AreaGraphConfig};
-use mesa_core::{
-    Affine2, AreaPixels, AreaSimilarity, BoxF, CoreError, ImageSide, Masks, NodeMasks,
-    PointMatcher, RgbImage, Size,
-};
+use mesa_core::{Affine2, AreaSimilarity, BoxF, CoreError, Masks, PointMatcher, RgbImage, Size};
 use mesa_energy::{GraphMatcher, MatcherConfig};
 use serde::{Deserialize, Serialize};
 
+pub mod defaults;
 pub mod match_file;
 #[cfg(feature = "models")]
 pub mod pipeline;
@@ -39,7 +37,7 @@ pub use pipeline::{
     PointMatcherKind, PointOptions, SegmenterKind, SegmenterOptions, SimilarityKind,
 };
 
-pub use mesa_a2pm::{A2pmConfig, PointMatches, GLOBAL_COLLECT_BELOW};
+pub use mesa_a2pm::{A2pmConfig, PointMatches};
 pub use mesa_energy::{AreaMatch, DirectionRule, Directions, MatchStats};
 pub use mesa_image::{load_rgb, resize_bilinear, save_png, ImageError};
 
@@ -443,6 +441,16 @@ impl AreaMatcher {
         &self.config
     }
 
+    /// The similarity of one pair, made by the matcher's factory from the two graph-frame
+    /// images ([`PreparedPair::graph_images`]).
+    pub fn similarity_for(
+        &self,
+        graph_image0: &RgbImage,
+        graph_image1: &RgbImage,
+    ) -> Result<Box<dyn AreaSimilarity>, CoreError> {
+        (self.similarity)(graph_image0, graph_image1)
+    }
+
     /// Matches the areas of two images given their masks (any frame whose aspect matches the
     /// image's; they are resized to the graph frame).
     pub fn match_areas(
@@ -452,85 +460,92 @@ impl AreaMatcher {
         masks0: &Masks,
         masks1: &Masks,
     ) -> Result<PairAreaMatches, MesaError> {
-        self.match_areas_timed(image0, image1, masks0, masks1, None)
-    }
-
-    /// Segments both images with `segmenter` (the built-in one, SAM, …), then
-    /// [`Self::match_areas`]; the segmentation time is reported as `segmentation`.
-    pub fn match_areas_segmenting(
-        &self,
-        image0: &RgbImage,
-        image1: &RgbImage,
-        segmenter: &dyn mesa_core::Segment,
-    ) -> Result<PairAreaMatches, MesaError> {
+        let _span = tracing::info_span!("match_areas").entered();
+        let t_total = Instant::now();
+        let pair = self.prepare(image0, image1, masks0, masks1)?;
         let t = Instant::now();
-        let masks0 = segment(segmenter, image0, 0)?;
-        let masks1 = segment(segmenter, image1, 1)?;
-        let ms = t.elapsed().as_secs_f64() * 1e3;
-        self.match_areas_timed(image0, image1, &masks0, &masks1, Some(ms))
+        let mut similarity = self
+            .similarity_for(&pair.graph_images.0, &pair.graph_images.1)
+            .map_err(MesaError::Similarity)?;
+        let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut out = self.match_prepared(&pair, similarity.as_mut())?;
+        out.stats.add_stage_ms("similarity_prepare", prepare_ms);
+        out.stats
+            .timings_ms
+            .insert("total".into(), t_total.elapsed().as_secs_f64() * 1e3);
+        Ok(out)
     }
 
-    fn match_areas_timed(
+    /// The first half of [`Self::match_areas`]: both Area Graphs and both graph-frame images,
+    /// which every matcher with the same `graph` configuration can match
+    /// ([`Self::match_prepared`]) with any similarity.
+    pub fn prepare(
         &self,
         image0: &RgbImage,
         image1: &RgbImage,
         masks0: &Masks,
         masks1: &Masks,
-        segmentation_ms: Option<f64>,
-    ) -> Result<PairAreaMatches, MesaError> {
-        let _span = tracing::info_span!("match_areas").entered();
-        let t_total = Instant::now();
+    ) -> Result<PreparedPair, MesaError> {
         for (i, img) in [image0, image1].iter().enumerate() {
             if img.width() == 0 || img.height() == 0 {
                 return Err(MesaError::EmptyImage(i));
             }
         }
-        let frame = self.config.graph.graph_frame;
         let t = Instant::now();
-        let graph0 = {
-            let _s = tracing::info_span!("graph", image = 0).entered();
-            AreaGraph::build_for_image(masks0, image0.size(), &self.config.graph)
-                .map_err(|source| MesaError::Graph { image: 0, source })?
+        let build = |image: usize, masks: &Masks, size: Size| {
+            let _s = tracing::info_span!("graph", image).entered();
+            AreaGraph::build_for_image(masks, size, &self.config.graph)
+                .map_err(|source| MesaError::Graph { image, source })
         };
-        let graph1 = {
-            let _s = tracing::info_span!("graph", image = 1).entered();
-            AreaGraph::build_for_image(masks1, image1.size(), &self.config.graph)
-                .map_err(|source| MesaError::Graph { image: 1, source })?
-        };
+        let graphs = (
+            build(0, masks0, image0.size())?,
+            build(1, masks1, image1.size())?,
+        );
         let graphs_ms = t.elapsed().as_secs_f64() * 1e3;
+        let frame = self.config.graph.graph_frame;
+        Ok(PreparedPair {
+            graph_config: self.config.graph.clone(),
+            image_sizes: (image0.size(), image1.size()),
+            graph_images: (
+                mesa_image::resize_bilinear(image0, frame),
+                mesa_image::resize_bilinear(image1, frame),
+            ),
+            graphs,
+            graphs_ms,
+        })
+    }
 
-        let t = Instant::now();
-        let graph_image0 = mesa_image::resize_bilinear(image0, frame);
-        let graph_image1 = mesa_image::resize_bilinear(image1, frame);
-        let mut similarity =
-            (self.similarity)(&graph_image0, &graph_image1).map_err(MesaError::Similarity)?;
-        for (side, graph, masks) in [
-            (ImageSide::First, &graph0, masks0),
-            (ImageSide::Second, &graph1, masks1),
-        ] {
-            let nodes = node_masks(graph);
-            let pixels = AreaPixels {
-                masks,
-                graph_frame: frame,
-                nodes: &nodes,
-            };
-            similarity
-                .set_area_pixels(side, &pixels)
-                .map_err(MesaError::Similarity)?;
+    /// The second half of [`Self::match_areas`]: matches the prepared graphs with
+    /// `similarity` (made for `pair.graph_images`). The pair must have been prepared by a
+    /// matcher with this matcher's `graph` configuration ([`MesaError::InvalidOption`]
+    /// otherwise). `stats.timings_ms` holds the graphs' time and the matching stages; `total`
+    /// is their sum.
+    pub fn match_prepared(
+        &self,
+        pair: &PreparedPair,
+        similarity: &mut dyn AreaSimilarity,
+    ) -> Result<PairAreaMatches, MesaError> {
+        if pair.graph_config != self.config.graph {
+            return Err(MesaError::InvalidOption {
+                option: "graph",
+                message: "the pair was prepared with another Area Graph configuration".into(),
+            });
         }
-        let prepare_ms = t.elapsed().as_secs_f64() * 1e3;
-
+        let t = Instant::now();
         let result = self
             .matcher
-            .match_graphs(&graph0, &graph1, similarity.as_mut())?;
-        let image0_from_graph = Affine2::resize(frame, image0.size());
-        let image1_from_graph = Affine2::resize(frame, image1.size());
+            .match_graphs(&pair.graphs.0, &pair.graphs.1, similarity)?;
+        let match_ms = t.elapsed().as_secs_f64() * 1e3;
+        let frame = self.config.graph.graph_frame;
+        let (size0, size1) = pair.image_sizes;
+        let image0_from_graph = Affine2::resize(frame, size0);
+        let image1_from_graph = Affine2::resize(frame, size1);
         let matches = result
             .matches
             .iter()
             .map(|m| ImageAreaMatch {
-                box0: to_image(&image0_from_graph, &m.box0, image0.size()),
-                box1: to_image(&image1_from_graph, &m.box1, image1.size()),
+                box0: to_image(&image0_from_graph, &m.box0, size0),
+                box1: to_image(&image1_from_graph, &m.box1, size1),
                 energy: m.energy,
                 similarity: m.similarity,
                 directions: m.directions,
@@ -538,66 +553,37 @@ impl AreaMatcher {
             .collect();
 
         let mut timings = std::collections::BTreeMap::new();
-        if let Some(ms) = segmentation_ms {
-            timings.insert("segmentation".to_string(), ms);
-        }
-        timings.insert("graphs".to_string(), graphs_ms);
-        timings.insert("similarity_prepare".to_string(), prepare_ms);
+        timings.insert("graphs".to_string(), pair.graphs_ms);
         timings.insert("similarity".to_string(), result.stats.timings_ms.similarity);
         timings.insert("cuts".to_string(), result.stats.timings_ms.cuts);
         timings.insert("refinement".to_string(), result.stats.timings_ms.refinement);
-        timings.insert(
-            "total".to_string(),
-            t_total.elapsed().as_secs_f64() * 1e3 + segmentation_ms.unwrap_or(0.0),
-        );
+        timings.insert("total".to_string(), pair.graphs_ms + match_ms);
         let stats = PairStats::from_matcher(&result.stats, timings);
         Ok(PairAreaMatches {
-            image0: image0.size(),
-            image1: image1.size(),
+            image0: size0,
+            image1: size1,
             matches,
             stats,
         })
     }
 }
 
-/// Every node of `graph` with the input masks it is made of (none for the root: its box).
-fn node_masks(graph: &AreaGraph) -> Vec<NodeMasks> {
-    graph
-        .node_indices()
-        .into_iter()
-        .map(|n| {
-            let node = graph.node(n);
-            let is_root = n == graph.root();
-            NodeMasks {
-                node: n.index(),
-                box_in_graph: node.box_in_graph,
-                mask_ids: if is_root {
-                    Vec::new()
-                } else {
-                    node.mask_ids.clone()
-                },
-            }
-        })
-        .collect()
+/// One pair made ready for matching ([`AreaMatcher::prepare`]): its Area Graphs and its
+/// graph-frame images, built once and matched by as many matchers as need them.
+pub struct PreparedPair {
+    graph_config: AreaGraphConfig,
+    /// Image sizes (image frames) of image 0 and image 1.
+    pub image_sizes: (Size, Size),
+    /// Both images resized to the graph frame (what similarities are made for).
+    pub graph_images: (RgbImage, RgbImage),
+    /// The Area Graphs of image 0 and image 1.
+    pub graphs: (AreaGraph, AreaGraph),
+    /// Time spent building the graphs (ms).
+    pub graphs_ms: f64,
 }
 
 fn to_image(image_from_graph: &Affine2, box_in_graph: &BoxF, image: Size) -> BoxF {
     image_from_graph.apply_box(box_in_graph).clamp_to(image)
-}
-
-fn segment(
-    segmenter: &dyn mesa_core::Segment,
-    image: &RgbImage,
-    index: usize,
-) -> Result<Masks, MesaError> {
-    let _span =
-        tracing::info_span!("segmentation", segmenter = segmenter.name(), image = index).entered();
-    segmenter
-        .segment_image(image)
-        .map_err(|source| MesaError::Segment {
-            image: index,
-            source,
-        })
 }
 
 /// A2PM on top of area matches: crops, point matching inside crops, matches in image frames.

@@ -185,7 +185,6 @@ fn oracle_similarity_bounds_the_matcher_on_wide_scenes() {
             DirectionRule::Union,
         ] {
             let mut config = AreaMatcherConfig::preset("indoor").expect("preset");
-            config.graph.source_level = level;
             config.matcher.source_level = level;
             config.matcher.directions = dirs;
             let aors: Vec<f32> = seeds
