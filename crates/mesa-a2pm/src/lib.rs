@@ -58,8 +58,9 @@ pub struct A2pmConfig {
     /// Global match collection (docs/a2pm.md): when the matched areas' boxes cover less than this
     /// share of either image ([`cover_ratio`]), the point matcher also matches the two whole
     /// images (original-aspect crops of the full frames at the matcher's input size) and those
-    /// matches join the merge. 0 disables it; default [`GLOBAL_COLLECT_BELOW`].
-    #[serde(default)]
+    /// matches join the merge. 0 disables it; default [`GLOBAL_COLLECT_BELOW`] (also when a
+    /// serialised configuration leaves it out).
+    #[serde(default = "default_global_collect_below")]
     pub global_collect_below: f32,
     /// Geometric area filter ([`geometric`]): drop every match of an area that disagrees with
     /// the fundamental matrix fitted to all areas' matches. `None` disables it.
@@ -69,6 +70,10 @@ pub struct A2pmConfig {
 
 /// The default global-collection threshold: areas covering < 60 % of an image.
 pub const GLOBAL_COLLECT_BELOW: f32 = 0.6;
+
+fn default_global_collect_below() -> f32 {
+    GLOBAL_COLLECT_BELOW
+}
 
 /// Smallest crop side handed to a point matcher (XFeat's 1/8 grid needs 32 px for 4 cells);
 /// an area pair whose crop would be smaller on a side is skipped (`skipped_areas`).

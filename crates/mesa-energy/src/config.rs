@@ -116,7 +116,7 @@ pub struct MatcherConfig {
     /// Ablation `--dense-csd`: no graph; each source takes the best-similarity area among all
     /// non-root areas of the other image (no cut, no context energy, no pruning).
     pub dense_csd: bool,
-    /// How the two directions' matches are combined (`--directions`; `--union` = `union`).
+    /// How the two directions' matches are combined (`--directions`).
     pub directions: DirectionRule,
     /// Which similarity entries are filled.
     pub fill: SimilarityFill,

@@ -19,7 +19,7 @@
 //! touches scores 0, so the ABN can prune it.
 //!
 //! (A box-agreement factor and counting only the matches on the masks' pixels were measured
-//! and rejected; `docs/similarity.md` says why.)
+//! and rejected; `docs/results/` holds the figures.)
 
 use std::collections::HashMap;
 

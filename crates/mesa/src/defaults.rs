@@ -104,7 +104,7 @@ mod models {
     pub const EVIDENCE_MATCHER: EvidenceMatcher = EvidenceMatcher::XfeatLighterglue;
 
     /// The A2PM point matcher inside the matched areas (XFeat + LighterGlue; ALIKED + LightGlue
-    /// loses inside MESA's crops on ScanNet, `docs/evaluation.md`).
+    /// loses inside MESA's crops on ScanNet, `docs/results/2026-12-24-point-matchers.md`).
     pub const POINT_MATCHER: PointMatcherKind = PointMatcherKind::XFeatLighterGlue;
 }
 
