@@ -7,6 +7,7 @@
 use tch::{Kind, Tensor};
 
 use crate::LightGlueError;
+use mesa_tch::nn::Linear;
 use mesa_tch::WeightStore;
 
 /// Dimension of the XFeat descriptors LighterGlue takes (`input_dim`).
@@ -103,35 +104,6 @@ pub(crate) enum AttentionPath {
     HalfSdpa,
 }
 
-/// `nn.Linear`.
-#[derive(Debug)]
-pub(crate) struct Linear {
-    weight: Tensor,
-    bias: Option<Tensor>,
-}
-
-impl Linear {
-    fn load(
-        ws: &WeightStore,
-        name: &str,
-        out_dim: i64,
-        in_dim: i64,
-        bias: bool,
-    ) -> Result<Self, LightGlueError> {
-        let weight = ws.get(&format!("{name}.weight"), &[out_dim, in_dim])?;
-        let bias = if bias {
-            Some(ws.get(&format!("{name}.bias"), &[out_dim])?)
-        } else {
-            None
-        };
-        Ok(Self { weight, bias })
-    }
-
-    pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor, LightGlueError> {
-        Ok(x.f_linear(&self.weight, self.bias.as_ref())?)
-    }
-}
-
 /// `nn.Sequential(Linear(2d, 2d), LayerNorm(2d), GELU(), Linear(2d, d))`.
 #[derive(Debug)]
 struct Ffn {
@@ -144,10 +116,10 @@ struct Ffn {
 impl Ffn {
     fn load(ws: &WeightStore, name: &str, dim: i64) -> Result<Self, LightGlueError> {
         Ok(Self {
-            lin0: Linear::load(ws, &format!("{name}.0"), 2 * dim, 2 * dim, true)?,
+            lin0: Linear::load(ws, &format!("{name}.0"), 2 * dim, 2 * dim)?,
             norm_weight: ws.get(&format!("{name}.1.weight"), &[2 * dim])?,
             norm_bias: ws.get(&format!("{name}.1.bias"), &[2 * dim])?,
-            lin3: Linear::load(ws, &format!("{name}.3"), dim, 2 * dim, true)?,
+            lin3: Linear::load(ws, &format!("{name}.3"), 2 * dim, dim)?,
         })
     }
 
@@ -162,7 +134,7 @@ impl Ffn {
             true,
         )?;
         let h = h.f_gelu("none")?;
-        self.lin3.forward(&h)
+        Ok(self.lin3.forward(&h)?)
     }
 }
 
@@ -271,8 +243,8 @@ impl SelfBlock {
         let d = arch.descriptor_dim;
         Ok(Self {
             heads: arch.num_heads,
-            wqkv: Linear::load(ws, &format!("{name}.Wqkv"), 3 * d, d, true)?,
-            out_proj: Linear::load(ws, &format!("{name}.out_proj"), d, d, true)?,
+            wqkv: Linear::load(ws, &format!("{name}.Wqkv"), d, 3 * d)?,
+            out_proj: Linear::load(ws, &format!("{name}.out_proj"), d, d)?,
             ffn: Ffn::load(ws, &format!("{name}.ffn"), d)?,
         })
     }
@@ -318,9 +290,9 @@ impl CrossBlock {
         Ok(Self {
             heads: arch.num_heads,
             head_dim: arch.head_dim(),
-            to_qk: Linear::load(ws, &format!("{name}.to_qk"), d, d, true)?,
-            to_v: Linear::load(ws, &format!("{name}.to_v"), d, d, true)?,
-            to_out: Linear::load(ws, &format!("{name}.to_out"), d, d, true)?,
+            to_qk: Linear::load(ws, &format!("{name}.to_qk"), d, d)?,
+            to_v: Linear::load(ws, &format!("{name}.to_v"), d, d)?,
+            to_out: Linear::load(ws, &format!("{name}.to_out"), d, d)?,
             ffn: Ffn::load(ws, &format!("{name}.ffn"), d)?,
         })
     }
@@ -414,14 +386,8 @@ impl MatchAssignment {
         let d = arch.descriptor_dim;
         Ok(Self {
             dim: d,
-            matchability: Linear::load(
-                ws,
-                &format!("log_assignment.{i}.matchability"),
-                1,
-                d,
-                true,
-            )?,
-            final_proj: Linear::load(ws, &format!("log_assignment.{i}.final_proj"), d, d, true)?,
+            matchability: Linear::load(ws, &format!("log_assignment.{i}.matchability"), d, 1)?,
+            final_proj: Linear::load(ws, &format!("log_assignment.{i}.final_proj"), d, d)?,
         })
     }
 
@@ -463,9 +429,8 @@ impl TokenConfidence {
             token: Linear::load(
                 ws,
                 &format!("token_confidence.{i}.token.0"),
-                1,
                 arch.descriptor_dim,
-                true,
+                1,
             )?,
         })
     }
@@ -497,9 +462,8 @@ impl Network {
             Some(Linear::load(
                 ws,
                 "input_proj",
-                arch.descriptor_dim,
                 arch.input_dim,
-                true,
+                arch.descriptor_dim,
             )?)
         } else {
             None
@@ -523,7 +487,7 @@ impl Network {
     /// `input_proj` (identity when the widths are equal).
     pub(crate) fn project(&self, desc: &Tensor) -> Result<Tensor, LightGlueError> {
         match &self.input_proj {
-            Some(p) => p.forward(desc),
+            Some(p) => Ok(p.forward(desc)?),
             None => Ok(desc.shallow_clone()),
         }
     }

@@ -372,7 +372,7 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 Some((&c, &l)),
                 None,
                 MaskOutput::Multi,
-                thresh,
+                Some(thresh),
             )?
         };
         let per = iou.size()[1] as usize;

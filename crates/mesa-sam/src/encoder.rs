@@ -163,7 +163,7 @@ impl WindowAttention {
             attn.f_matmul(&v)?
                 .f_transpose(1, 2)?
                 .f_reshape([b, n, self.heads * self.key_dim])?;
-        self.proj.forward(&y)
+        Ok(self.proj.forward(&y)?)
     }
 }
 
@@ -204,7 +204,7 @@ impl Mlp {
 
     fn forward(&self, x: &Tensor) -> Result<Tensor, SamError> {
         let y = self.fc1.forward(&self.norm.forward(x)?)?;
-        self.fc2.forward(&gelu(&y)?)
+        Ok(self.fc2.forward(&gelu(&y)?)?)
     }
 }
 

@@ -1,76 +1,17 @@
-//! Small building blocks (linear, layer norms, convolution with folded batch norm) shared by the
-//! image encoder and the mask decoder.
+//! Small building blocks shared by the image encoder and the mask decoder: SAM's
+//! `LayerNorm2d`, TinyViT's convolution with folded batch norm, GELU, and (from
+//! [`mesa_tch::nn`]) `Linear` and `LayerNorm`.
 
 use tch::{Kind, Tensor};
 
 use crate::SamError;
+pub(crate) use mesa_tch::nn::{LayerNorm, Linear};
 use mesa_tch::WeightStore;
 
 /// Epsilon of `nn.BatchNorm2d`.
 const BN_EPS: f64 = 1e-5;
-/// Epsilon of `nn.LayerNorm`.
-pub(crate) const LN_EPS: f64 = 1e-5;
 /// Epsilon of SAM's `LayerNorm2d`.
 pub(crate) const LN2D_EPS: f64 = 1e-6;
-
-/// `nn.Linear`.
-#[derive(Debug)]
-pub(crate) struct Linear {
-    pub(crate) weight: Tensor,
-    pub(crate) bias: Tensor,
-}
-
-impl Linear {
-    pub(crate) fn load(
-        w: &WeightStore,
-        prefix: &str,
-        cin: i64,
-        cout: i64,
-    ) -> Result<Self, SamError> {
-        Ok(Self {
-            weight: w.get(&format!("{prefix}.weight"), &[cout, cin])?,
-            bias: w.get(&format!("{prefix}.bias"), &[cout])?,
-        })
-    }
-
-    pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor, SamError> {
-        Ok(x.f_linear(&self.weight, Some(&self.bias))?)
-    }
-}
-
-/// `nn.LayerNorm` over the last dimension.
-#[derive(Debug)]
-pub(crate) struct LayerNorm {
-    pub(crate) weight: Tensor,
-    pub(crate) bias: Tensor,
-    dim: i64,
-}
-
-impl LayerNorm {
-    pub(crate) fn load(w: &WeightStore, prefix: &str, dim: i64) -> Result<Self, SamError> {
-        Ok(Self {
-            weight: w.get(&format!("{prefix}.weight"), &[dim])?,
-            bias: w.get(&format!("{prefix}.bias"), &[dim])?,
-            dim,
-        })
-    }
-
-    pub(crate) fn forward(&self, x: &Tensor) -> Result<Tensor, SamError> {
-        Ok(x.f_layer_norm(
-            [self.dim],
-            Some(&self.weight),
-            Some(&self.bias),
-            LN_EPS,
-            true,
-        )?)
-    }
-
-    /// As [`LayerNorm::forward`], also returning the row means and reciprocal standard
-    /// deviations (`(..., 1)` each) it normalised with.
-    pub(crate) fn forward_stats(&self, x: &Tensor) -> Result<(Tensor, Tensor, Tensor), SamError> {
-        Ok(x.f_native_layer_norm([self.dim], Some(&self.weight), Some(&self.bias), LN_EPS)?)
-    }
-}
 
 /// SAM's `LayerNorm2d`: normalisation over the channels of `(B, C, H, W)`, eps 1e-6, written as
 /// the reference writes it (mean, biased variance, `/ sqrt(var + eps)`).

@@ -227,17 +227,9 @@ impl MobileSam {
         boxes: Option<&Tensor>,
         output: MaskOutput,
     ) -> Result<(Tensor, Tensor), SamError> {
-        let _guard = tch::no_grad_guard();
-        check_embedding(&image.embedding, self.device)?;
-        let sparse = self.prompt.embed(points, boxes)?;
-        let dense = MaskDecoder::no_mask_dense(&self.prompt)?;
-        self.decoder.forward(
-            &image.embedding,
-            self.prompt.dense_pe(),
-            &sparse,
-            &dense,
-            output,
-        )
+        let (low_res, iou, _) =
+            self.decode_filtered_with(image, None, points, boxes, output, None)?;
+        Ok((low_res, iou))
     }
 
     /// As [`MobileSam::decode`] with masks only for the prompts having an output of predicted
@@ -252,7 +244,7 @@ impl MobileSam {
         output: MaskOutput,
         iou_above: f32,
     ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
-        self.decode_filtered_with(image, None, points, boxes, output, iou_above)
+        self.decode_filtered_with(image, None, points, boxes, output, Some(iou_above))
     }
 
     /// The decoder's prompt-independent tensors of `image`, to share between
@@ -260,13 +252,14 @@ impl MobileSam {
     pub(crate) fn decoder_side(&self, image: &ImageEmbedding) -> Result<ImageSide, SamError> {
         let _guard = tch::no_grad_guard();
         check_embedding(&image.embedding, self.device)?;
-        let dense = MaskDecoder::no_mask_dense(&self.prompt)?;
+        let dense = self.prompt.no_mask_dense()?;
         self.decoder
             .image_side(&image.embedding, self.prompt.dense_pe(), &dense)
     }
 
-    /// [`MobileSam::decode_filtered`] with the image side computed beforehand
-    /// ([`MobileSam::decoder_side`] of the same `image`) or, when `None`, here.
+    /// [`MobileSam::decode_filtered`] (masks for all prompts when `iou_above` is `None`) with
+    /// the image side computed beforehand ([`MobileSam::decoder_side`] of the same `image`)
+    /// or, when `None`, here.
     pub(crate) fn decode_filtered_with(
         &self,
         image: &ImageEmbedding,
@@ -274,19 +267,19 @@ impl MobileSam {
         points: Option<(&Tensor, &Tensor)>,
         boxes: Option<&Tensor>,
         output: MaskOutput,
-        iou_above: f32,
+        iou_above: Option<f32>,
     ) -> Result<(Tensor, Tensor, Vec<i64>), SamError> {
         let _guard = tch::no_grad_guard();
         check_embedding(&image.embedding, self.device)?;
         let sparse = self.prompt.embed(points, boxes)?;
-        let dense = MaskDecoder::no_mask_dense(&self.prompt)?;
+        let dense = self.prompt.no_mask_dense()?;
         self.decoder.forward_filtered(
             &image.embedding,
             self.prompt.dense_pe(),
             &sparse,
             &dense,
             output,
-            Some(iou_above),
+            iou_above,
             side,
         )
     }

@@ -6,8 +6,12 @@
 //!   the tensor (each model crate wraps it in its own error as a `Weights` variant);
 //! * [`set_cpu_threads`]: libtorch's intra-op thread count;
 //! * [`l2_normalize`], [`all_finite`], [`GRID_BILINEAR`] / [`GRID_NEAREST`] / [`GRID_BICUBIC`] /
-//!   [`GRID_ZEROS`]: small tensor helpers the model crates share.
+//!   [`GRID_ZEROS`]: small tensor helpers the model crates share;
+//! * [`nn`]: PyTorch layers ([`nn::Linear`], [`nn::LayerNorm`]) loaded by name from a
+//!   [`WeightStore`].
 #![warn(missing_docs)]
+
+pub mod nn;
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -165,6 +169,23 @@ impl WeightStore {
             tensors: list.into_iter().collect(),
             device,
         })
+    }
+
+    /// A store over tensors already in memory (`origin` stands for the file in errors), as
+    /// [`WeightStore::open`] would hold them after reading a file: for networks whose weights
+    /// are built rather than read (tests with random weights).
+    pub fn from_tensors(
+        model: &'static str,
+        origin: PathBuf,
+        tensors: impl IntoIterator<Item = (String, Tensor)>,
+        device: Device,
+    ) -> Self {
+        Self {
+            model,
+            path: origin,
+            tensors: tensors.into_iter().collect(),
+            device,
+        }
     }
 
     /// The file the tensors came from.

@@ -1,27 +1,30 @@
-//! SAM's prompt encoder (`modeling/prompt_encoder.py`) and mask decoder
-//! (`modeling/mask_decoder.py`, `modeling/transformer.py`).
+//! The factored algebra of the mask decoder: the reference's `predict_masks` for a batch of
+//! prompts on one image, rewritten for speed (the automatic mask generator runs hundreds of
+//! prompts per image).
 //!
-//! The decoder runs a batch of prompts against one image embedding. The image side (embedding +
-//! dense prompt, positional encoding, and their projections) is the same for every prompt, so
-//! it is computed once (`ImageSide`); the prompt-dependent changes of the image tokens are
-//! kept as low-rank updates with LayerNorm row statistics (`KeyUpdate`) and later projections
-//! go through them (the reference repeats the embedding per prompt); the result is the same up
-//! to float rounding.
-
-use std::f64::consts::PI;
+//! * The image side (embedding + dense prompt, positional encoding, and their projections) is
+//!   the same for every prompt, so it is computed once ([`ImageSide`]).
+//! * The prompt-dependent changes of the image tokens are kept as low-rank updates with
+//!   LayerNorm row statistics ([`KeyUpdate`]): block i changes the image tokens to
+//!   `keysᵢ = LN(keysᵢ₋₁ + PᵢᵀVᵢ + bᵢ)` with `LN(x) = r ⊙ (x − μ)Γ + β` and `PᵢᵀVᵢ` of rank
+//!   H·T = 56; later projections go through the ranks and the per-position statistics instead
+//!   of the 256 channels per prompt ([`FirstKeys`], [`MaskDecoder::upscale_first`]).
+//! * Projections move to the side with fewer rows (`q·(W_k x) = (W_kᵀ q)·x`, `W_o Σ P v =
+//!   Σ P (W_o v)`), and constants over image positions are dropped where a softmax over
+//!   positions cancels them.
+//! * The upscaling's two transposed convolutions (stride 2, kernel 2, no overlap) are matrix
+//!   products per pixel, channels last.
+//!
+//! Same values as the plain form (`super::plain`, tests only) up to float rounding.
 
 use tch::{Device, Kind, Tensor};
 
-use crate::encoder::{EMBED_DIM, EMBED_SIZE, IMAGE_SIZE};
-use crate::nn::{LayerNorm, Linear, LN2D_EPS};
+use super::layers::{Attention, TwoWayBlock};
+use super::{MaskDecoder, MaskOutput, NUM_HEADS, NUM_MASK_TOKENS};
+use crate::encoder::{EMBED_DIM, EMBED_SIZE};
+use crate::nn::LN2D_EPS;
 use crate::SamError;
-use mesa_tch::WeightStore;
 
-/// Number of mask tokens: the single-mask token and the three multimask tokens.
-pub const NUM_MASK_TOKENS: i64 = 4;
-const NUM_HEADS: i64 = 8;
-const MLP_DIM: i64 = 2048;
-const DOWNSAMPLE: i64 = 2;
 /// Prompts run through the transformer at once: its largest temporaries are ~4 MB per
 /// prompt, and glibc maps (and page-faults) every allocation above 32 MB afresh, which cost
 /// more than the arithmetic at larger chunks.
@@ -29,218 +32,9 @@ const PROMPT_CHUNK: i64 = 4;
 /// Prompts upscaled at once (~12 MB per prompt; small for the same reason).
 const UPSCALE_CHUNK: i64 = 2;
 
-/// SAM's prompt encoder for points and boxes (mask prompts are not supported).
-#[derive(Debug)]
-pub struct PromptEncoder {
-    /// `positional_encoding_gaussian_matrix`: `(2, 128)`.
-    gaussian: Tensor,
-    point_embeddings: [Tensor; 4],
-    not_a_point: Tensor,
-    no_mask: Tensor,
-    dense_pe: Tensor,
-}
-
-impl PromptEncoder {
-    pub(crate) fn load(w: &WeightStore) -> Result<Self, SamError> {
-        let p = "prompt_encoder";
-        let gaussian = w.get(
-            &format!("{p}.pe_layer.positional_encoding_gaussian_matrix"),
-            &[2, EMBED_DIM / 2],
-        )?;
-        let pe = |i: usize| w.get(&format!("{p}.point_embeddings.{i}.weight"), &[1, EMBED_DIM]);
-        let mut me = Self {
-            point_embeddings: [pe(0)?, pe(1)?, pe(2)?, pe(3)?],
-            not_a_point: w.get(&format!("{p}.not_a_point_embed.weight"), &[1, EMBED_DIM])?,
-            no_mask: w.get(&format!("{p}.no_mask_embed.weight"), &[1, EMBED_DIM])?,
-            dense_pe: Tensor::zeros([1], (Kind::Float, gaussian.device())),
-            gaussian,
-        };
-        me.dense_pe = me.make_dense_pe()?;
-        Ok(me)
-    }
-
-    /// Random-Fourier encoding of coordinates normalised to [0, 1]: `(..., 2)` → `(..., 256)`.
-    fn pe_encoding(&self, coords: &Tensor) -> Result<Tensor, SamError> {
-        let c = coords
-            .f_to_kind(Kind::Float)?
-            .f_mul_scalar(2.0)?
-            .f_sub_scalar(1.0)?;
-        let c = c.f_matmul(&self.gaussian)?.f_mul_scalar(2.0 * PI)?;
-        Ok(Tensor::f_cat(&[c.f_sin()?, c.f_cos()?], -1)?)
-    }
-
-    fn make_dense_pe(&self) -> Result<Tensor, SamError> {
-        let n = EMBED_SIZE;
-        let dev = self.gaussian.device();
-        let grid = Tensor::f_ones([n, n], (Kind::Float, dev))?;
-        let y = grid
-            .f_cumsum(0, None::<Kind>)?
-            .f_sub_scalar(0.5)?
-            .f_div_scalar(n as f64)?;
-        let x = grid
-            .f_cumsum(1, None::<Kind>)?
-            .f_sub_scalar(0.5)?
-            .f_div_scalar(n as f64)?;
-        let pe = self.pe_encoding(&Tensor::f_stack(&[x, y], -1)?)?;
-        Ok(pe.f_permute([2, 0, 1])?.f_unsqueeze(0)?.f_contiguous()?)
-    }
-
-    /// The positional encoding of the embedding grid, `(1, 256, 64, 64)` (`get_dense_pe`).
-    pub fn dense_pe(&self) -> &Tensor {
-        &self.dense_pe
-    }
-
-    /// Sparse embeddings `(B, N, 256)` of point prompts and/or boxes, in the encoder's input
-    /// frame (1024² pixels).
-    ///
-    /// * `points`: coordinates `(B, N, 2)` (x, y; any float kind) and labels `(B, N)` (1
-    ///   foreground, 0 background, −1 padding); a padding point is appended when there is no box.
-    /// * `boxes`: `(B, 4)` XYXY.
-    pub fn embed(
-        &self,
-        points: Option<(&Tensor, &Tensor)>,
-        boxes: Option<&Tensor>,
-    ) -> Result<Tensor, SamError> {
-        let mut parts = Vec::new();
-        if let Some((coords, labels)) = points {
-            let cs = coords.size();
-            if cs.len() != 3 || cs[2] != 2 || labels.size() != [cs[0], cs[1]] {
-                return Err(SamError::Input(format!(
-                    "points must be (B, N, 2) with labels (B, N), got {cs:?} and {:?}",
-                    labels.size()
-                )));
-            }
-            let dev = coords.device();
-            let mut coords = coords.f_add_scalar(0.5)?;
-            let mut labels = labels.f_to_kind(Kind::Int64)?;
-            if boxes.is_none() {
-                let pad_c = Tensor::f_zeros([cs[0], 1, 2], (coords.kind(), dev))?;
-                let pad_l = Tensor::f_full([cs[0], 1], -1, (Kind::Int64, dev))?;
-                coords = Tensor::f_cat(&[coords, pad_c], 1)?;
-                labels = Tensor::f_cat(&[labels, pad_l], 1)?;
-            }
-            let pe = self.pe_encoding(&coords.f_div_scalar(IMAGE_SIZE as f64)?)?;
-            let lab = labels.f_unsqueeze(-1)?;
-            let pad = lab.f_eq(-1)?;
-            let pe = pe.f_where_self(&pad.f_logical_not()?, &self.not_a_point.f_expand_as(&pe)?)?;
-            let neg = lab.f_eq(0)?.f_to_kind(Kind::Float)?;
-            let pos = lab.f_eq(1)?.f_to_kind(Kind::Float)?;
-            let pe = pe
-                .f_add(&neg.f_mul(&self.point_embeddings[0])?)?
-                .f_add(&pos.f_mul(&self.point_embeddings[1])?)?;
-            parts.push(pe);
-        }
-        if let Some(b) = boxes {
-            let bs = b.size();
-            if bs.len() != 2 || bs[1] != 4 {
-                return Err(SamError::Input(format!("boxes must be (B, 4), got {bs:?}")));
-            }
-            let c = b.f_add_scalar(0.5)?.f_reshape([-1, 2, 2])?;
-            let pe = self.pe_encoding(&c.f_div_scalar(IMAGE_SIZE as f64)?)?;
-            let corners =
-                Tensor::f_cat(&[&self.point_embeddings[2], &self.point_embeddings[3]], 0)?;
-            parts.push(pe.f_add(&corners.f_unsqueeze(0)?)?);
-        }
-        if parts.is_empty() {
-            return Err(SamError::Input("a prompt needs points or a box".into()));
-        }
-        if parts.len() == 2 && parts[0].size()[0] != parts[1].size()[0] {
-            return Err(SamError::Input(format!(
-                "points and boxes have different batch sizes ({} and {})",
-                parts[0].size()[0],
-                parts[1].size()[0]
-            )));
-        }
-        Ok(Tensor::f_cat(&parts, 1)?)
-    }
-
-    /// The dense (no mask) embedding, `(1, 256, 1, 1)`.
-    fn no_mask_dense(&self) -> Result<Tensor, SamError> {
-        Ok(self.no_mask.f_view([1, EMBED_DIM, 1, 1])?)
-    }
-}
-
-/// The two-way transformer's `Attention` (with optional internal downsampling).
-#[derive(Debug)]
-struct Attention {
-    q: Linear,
-    k: Linear,
-    v: Linear,
-    out: Linear,
-    internal: i64,
-}
-
 impl Attention {
-    fn load(w: &WeightStore, p: &str, downsample: i64) -> Result<Self, SamError> {
-        let internal = EMBED_DIM / downsample;
-        Ok(Self {
-            q: Linear::load(w, &format!("{p}.q_proj"), EMBED_DIM, internal)?,
-            k: Linear::load(w, &format!("{p}.k_proj"), EMBED_DIM, internal)?,
-            v: Linear::load(w, &format!("{p}.v_proj"), EMBED_DIM, internal)?,
-            out: Linear::load(w, &format!("{p}.out_proj"), internal, EMBED_DIM)?,
-            internal,
-        })
-    }
-
-    fn heads(&self, x: &Tensor) -> Result<Tensor, SamError> {
-        let s = x.size();
-        Ok(
-            x.f_reshape([s[0], s[1], NUM_HEADS, self.internal / NUM_HEADS])?
-                .f_transpose(1, 2)?,
-        )
-    }
-
-    /// Attention of `q` over `k`/`v` (batch dimensions broadcast: a batch-1 side is shared).
-    fn forward(&self, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor, SamError> {
-        let q = self.heads(&self.q.forward(q)?)?;
-        let k = self.heads(&self.k.forward(k)?)?;
-        let v = self.heads(&self.v.forward(v)?)?;
-        let c = (self.internal / NUM_HEADS) as f64;
-        let attn = q
-            .f_matmul(&k.f_transpose(-2, -1)?)?
-            .f_div_scalar(c.sqrt())?
-            .f_softmax(-1, Kind::Float)?;
-        let out = attn.f_matmul(&v)?.f_transpose(1, 2)?;
-        let s = out.size();
-        self.out
-            .forward(&out.f_reshape([s[0], s[1], self.internal])?)
-    }
-
-    /// Per-head projection weights `(heads, c_per_head, 256)` of a `(internal, 256)` weight.
-    fn per_head(w: &Tensor, internal: i64) -> Result<Tensor, SamError> {
-        Ok(w.f_view([NUM_HEADS, internal / NUM_HEADS, EMBED_DIM])?)
-    }
-
-    /// Token queries `(B, T, 256)` attending to the image (`xk` = keys + PE, `xv` = keys,
-    /// both `(B, L, 256)`), with the key and value projections moved to the token side:
-    /// `q·(W_k x + b_k) = (W_kᵀ q)·x + const` (the constant cancels in the softmax) and
-    /// `Σ p (W_v x + b_v) = W_v (Σ p x) + b_v`. Same result, ~2× fewer operations than
-    /// projecting every image token per prompt.
-    fn tokens_to_image(&self, q: &Tensor, xk: &Tensor, xv: &Tensor) -> Result<Tensor, SamError> {
-        if xk.size()[0] == 1 {
-            return self.forward(q, xk, xv);
-        }
-        let s = q.size();
-        let (b, t) = (s[0], s[1]);
-        let ch = self.internal / NUM_HEADS;
-        let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
-        let wk = Self::per_head(&self.k.weight, self.internal)?.f_unsqueeze(0)?;
-        let qk = qh.f_matmul(&wk)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
-        let p = qk
-            .f_matmul(&xk.f_transpose(1, 2)?)?
-            .f_div_scalar((ch as f64).sqrt())?
-            .f_softmax(-1, Kind::Float)?; // (B, H·T, L)
-        let px = p.f_matmul(xv)?.f_view([b, NUM_HEADS, t, EMBED_DIM])?; // (B, H, T, 256)
-        let wv = Self::per_head(&self.v.weight, self.internal)?
-            .f_transpose(1, 2)?
-            .f_unsqueeze(0)?; // (1, H, 256, ch)
-        let bv = self.v.bias.f_view([1, NUM_HEADS, 1, ch])?;
-        let out = px.f_matmul(&wv)?.f_add(&bv)?; // (B, H, T, ch)
-        let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
-        self.out.forward(&out)
-    }
-
-    /// [`Attention::tokens_to_image`] on image tokens given by the first block's update
+    /// The token-to-image attention ([`Attention::forward`] with token queries `q`
+    /// `(B, T, 256)`) on image tokens given by the first block's update
     /// `keys₁ = r₁ ⊙ (src + P₁ᵀV₁ + b₁ − μ₁)Γ₁ + β₁` (keys `keys₁ + pos`, values `keys₁`),
     /// without the 256 channels of `keys₁` per prompt: the shared `src` and `pos` are projected
     /// once (`src·(W_kΓ₁)ᵀ`, `pos·W_kᵀ`, `src·(W_vΓ₁)ᵀ`), the update through its 56 ranks
@@ -255,9 +49,7 @@ impl Attention {
         let u = f.update;
         let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
         let wvg = self.v.weight.f_mul(f.gamma)?;
-        let r1 = u.rstd.f_view([b, 1, 1, l])?;
-        let mu1 = u.mean.f_view([b, 1, 1, l])?;
-        let ones = [1i64].as_slice();
+        let (r1, mu1) = u.per_position()?;
         let inner = f
             .scores(&qh, &self.k.weight, None, &f.side.t2i_ks, &f.side.t2i_kp)?
             .f_view([b, NUM_HEADS, t, l])?;
@@ -268,34 +60,13 @@ impl Attention {
         // + W_vβ₁ + b_v.
         let pr = p.f_mul(&r1)?; // (B, H, T, L)
         let mut out = head_matmul(&pr, &f.side.t2i_vs.f_transpose(2, 3)?)?;
-        let pp = pr
-            .f_view([b, NUM_HEADS * t, l])?
-            .f_bmm(&u.p.f_transpose(1, 2)?)?
-            .f_view([b, NUM_HEADS, t, -1])?; // (B, H, T, 56)
-        let r = u.vw.size()[1];
-        let cv =
-            u.vw.f_matmul(&wvg.f_transpose(0, 1)?)?
-                .f_view([b, r, NUM_HEADS, ch])?
-                .f_permute([0, 2, 1, 3])?; // (B, H, 56, ch)
-        let _ = out.f_add_(&pp.f_matmul(&cv)?)?;
-        let head_row =
-            |v: Tensor| -> Result<Tensor, SamError> { Ok(v.f_view([1, NUM_HEADS, 1, ch])?) };
-        let spr = pr.f_sum_dim_intlist([-1i64].as_slice(), true, Kind::Float)?;
-        let spm = pr
-            .f_mul(&mu1)?
-            .f_sum_dim_intlist([-1i64].as_slice(), true, Kind::Float)?;
-        let _ = out.f_add_(&spr.f_mul(&head_row(wvg.f_mv(f.b1)?)?)?)?;
-        let _ = out.f_sub_(&spm.f_mul(&head_row(wvg.f_sum_dim_intlist(
-            ones,
-            false,
-            Kind::Float,
-        )?)?)?)?;
+        add_update_values(&mut out, &pr, u, &wvg, f.b1, &mu1)?;
         let _ = out.f_add_(&head_row(self.v.weight.f_mv(f.beta)?.f_add(&self.v.bias)?)?)?;
         let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
-        self.out.forward(&out)
+        Ok(self.out.forward(&out)?)
     }
 
-    /// [`Attention::tokens_to_image`] on the image tokens after the second block,
+    /// The token-to-image attention on the image tokens after the second block,
     /// `keys₂ = r₂ ⊙ (keys₁ + P₂ᵀV₂ + b₂ − μ₂)Γ₂ + β₂` with `keys₁` as in
     /// [`Attention::tokens_to_image_factored`] (keys `keys₂ + pos`, values `keys₂`): the same
     /// expansion one level deeper, through the 2 × 56 ranks of both updates and the shared
@@ -312,31 +83,23 @@ impl Attention {
         let s = q.size();
         let (b, t) = (s[0], s[1]);
         let ch = self.internal / NUM_HEADS;
-        let l = f.side.src.size()[1];
         let u1 = f.update;
         let (g2, beta2, b2) = (
             &second.norm4.weight,
             &second.norm4.bias,
             &second.i2t.out.bias,
         );
-        let row = |u: &KeyUpdate| -> Result<(Tensor, Tensor), SamError> {
-            Ok((u.rstd.f_view([b, 1, 1, l])?, u.mean.f_view([b, 1, 1, l])?))
-        };
-        let (r1, mu1) = row(u1)?;
-        let (r2, mu2) = row(u2)?;
-        let ones = [1i64].as_slice();
-        let rowsum = |w: &Tensor| w.f_sum_dim_intlist(ones, false, Kind::Float);
+        let (r1, mu1) = u1.per_position()?;
+        let (r2, mu2) = u2.per_position()?;
+        let beta1_b2 = f.beta.f_add(b2)?;
         let qh = self.heads(&self.q.forward(q)?)?; // (B, H, T, ch)
         let wk2 = self.k.weight.f_mul(g2)?;
         let wk12 = wk2.f_mul(f.gamma)?;
         let mut sc = head_matmul(&qh, &f.side.fin_ks)?;
-        let _ = sc.f_add_(&rank_scores(u1, &wk12, &qh)?)?;
-        let _ = sc.f_add_(&head_dot(&qh, wk12.f_mv(f.b1)?)?)?;
-        let _ = sc.f_sub_(&mu1.f_mul(&head_dot(&qh, rowsum(&wk12)?)?)?)?;
+        add_update_scores(&mut sc, &qh, u1, &wk12, Some(f.b1), &mu1)?;
         let _ = sc.f_mul_(&r1)?;
-        let _ = sc.f_add_(&head_dot(&qh, wk2.f_mv(&f.beta.f_add(b2)?)?)?)?;
-        let _ = sc.f_add_(&rank_scores(u2, &wk2, &qh)?)?;
-        let _ = sc.f_sub_(&mu2.f_mul(&head_dot(&qh, rowsum(&wk2)?)?)?)?;
+        let _ = sc.f_add_(&head_dot(&qh, wk2.f_mv(&beta1_b2)?)?)?;
+        add_update_scores(&mut sc, &qh, u2, &wk2, None, &mu2)?;
         let _ = sc.f_mul_(&r2)?;
         let _ = sc.f_add_(&head_matmul(&qh, &f.side.fin_kp)?)?;
         let p = sc
@@ -344,27 +107,14 @@ impl Attention {
             .f_softmax(-1, Kind::Float)?; // (B, H, T, L)
         let wv2 = self.v.weight.f_mul(g2)?;
         let wv12 = wv2.f_mul(f.gamma)?;
-        let last = [-1i64].as_slice();
         let pr2 = p.f_mul(&r2)?;
         let pr12 = pr2.f_mul(&r1)?;
-        let s12 = pr12.f_sum_dim_intlist(last, true, Kind::Float)?;
-        let s12m = pr12
-            .f_mul(&mu1)?
-            .f_sum_dim_intlist(last, true, Kind::Float)?;
-        let s2 = pr2.f_sum_dim_intlist(last, true, Kind::Float)?;
-        let s2m = pr2
-            .f_mul(&mu2)?
-            .f_sum_dim_intlist(last, true, Kind::Float)?;
         let mut out = head_matmul(&pr12, &f.side.fin_vs.f_transpose(2, 3)?)?;
-        let _ = out.f_add_(&rank_values(u1, &wv12, &pr12)?)?;
-        let _ = out.f_add_(&s12.f_mul(&head_row(wv12.f_mv(f.b1)?)?)?)?;
-        let _ = out.f_sub_(&s12m.f_mul(&head_row(rowsum(&wv12)?)?)?)?;
-        let _ = out.f_add_(&s2.f_mul(&head_row(wv2.f_mv(&f.beta.f_add(b2)?)?)?)?)?;
-        let _ = out.f_add_(&rank_values(u2, &wv2, &pr2)?)?;
-        let _ = out.f_sub_(&s2m.f_mul(&head_row(rowsum(&wv2)?)?)?)?;
+        add_update_values(&mut out, &pr12, u1, &wv12, f.b1, &mu1)?;
+        add_update_values(&mut out, &pr2, u2, &wv2, &beta1_b2, &mu2)?;
         let _ = out.f_add_(&head_row(self.v.weight.f_mv(beta2)?.f_add(&self.v.bias)?)?)?;
         let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
-        self.out.forward(&out)
+        Ok(self.out.forward(&out)?)
     }
 
     /// Image queries (`xq` = keys + PE, `(B, L, 256)` or `(1, L, 256)` shared) attending to
@@ -408,8 +158,8 @@ impl Attention {
             // per head and prompt instead of 256.
             head_matmul(&kh, qi)?.f_view([b, NUM_HEADS * t, l])?
         } else {
+            // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
             let wq = Self::per_head(&self.q.weight, self.internal)?.f_unsqueeze(0)?; // (1, H, ch, 256)
-                                                                                     // at[b, h·T + t, :] = W_q,hᵀ k_{b,h,t}; c[b, h·T + t] = b_q,h · k_{b,h,t}.
             let at = kh.f_matmul(&wq)?.f_reshape([b, NUM_HEADS * t, EMBED_DIM])?;
             let c = kh
                 .f_matmul(&self.q.bias.f_view([1, NUM_HEADS, ch, 1])?)?
@@ -433,38 +183,14 @@ impl Attention {
     }
 }
 
-/// `TwoWayAttentionBlock`.
-#[derive(Debug)]
-struct TwoWayBlock {
-    self_attn: Attention,
-    norm1: LayerNorm,
-    t2i: Attention,
-    norm2: LayerNorm,
-    lin1: Linear,
-    lin2: Linear,
-    norm3: LayerNorm,
-    norm4: LayerNorm,
-    i2t: Attention,
-    skip_first_pe: bool,
-}
-
 impl TwoWayBlock {
-    fn load(w: &WeightStore, p: &str, skip_first_pe: bool) -> Result<Self, SamError> {
-        Ok(Self {
-            self_attn: Attention::load(w, &format!("{p}.self_attn"), 1)?,
-            norm1: LayerNorm::load(w, &format!("{p}.norm1"), EMBED_DIM)?,
-            t2i: Attention::load(w, &format!("{p}.cross_attn_token_to_image"), DOWNSAMPLE)?,
-            norm2: LayerNorm::load(w, &format!("{p}.norm2"), EMBED_DIM)?,
-            lin1: Linear::load(w, &format!("{p}.mlp.lin1"), EMBED_DIM, MLP_DIM)?,
-            lin2: Linear::load(w, &format!("{p}.mlp.lin2"), MLP_DIM, EMBED_DIM)?,
-            norm3: LayerNorm::load(w, &format!("{p}.norm3"), EMBED_DIM)?,
-            norm4: LayerNorm::load(w, &format!("{p}.norm4"), EMBED_DIM)?,
-            i2t: Attention::load(w, &format!("{p}.cross_attn_image_to_token"), DOWNSAMPLE)?,
-            skip_first_pe,
-        })
-    }
-
-    fn forward(
+    /// The block on a batch of prompts, the image tokens shared (`keys` `(1, L, 256)`, first
+    /// block) or, with `first`, the first block's output in factored form ([`FirstKeys`]; the
+    /// full `keys` `(B, L, 256)` are then read only for the residual before `norm4`).
+    /// `shared_q`: the first block's image queries projected once ([`ImageSide`]).
+    ///
+    /// Returns the tokens, the new image tokens and how they changed ([`KeyUpdate`]).
+    fn forward_factored(
         &self,
         queries: &Tensor,
         keys: &Tensor,
@@ -473,13 +199,7 @@ impl TwoWayBlock {
         first: Option<&FirstKeys>,
         shared_q: Option<&Tensor>,
     ) -> Result<(Tensor, Tensor, KeyUpdate), SamError> {
-        let queries = if self.skip_first_pe {
-            self.self_attn.forward(queries, queries, queries)?
-        } else {
-            let q = queries.f_add(query_pe)?;
-            queries.f_add(&self.self_attn.forward(&q, &q, queries)?)?
-        };
-        let queries = self.norm1.forward(&queries)?;
+        let queries = self.self_attention(queries, query_pe)?;
 
         let q = queries.f_add(query_pe)?;
         // keys + PE is only needed when the image tokens are not in factored form (the
@@ -490,13 +210,10 @@ impl TwoWayBlock {
         };
         let attn = match first {
             Some(f) => self.t2i.tokens_to_image_factored(&q, f)?,
-            None => self.t2i.tokens_to_image(&q, &k, keys)?,
+            // The image tokens are shared (batch 1): the plain attention broadcasts them.
+            None => self.t2i.forward(&q, &k, keys)?,
         };
-        let queries = queries.f_add(&attn)?;
-        let queries = self.norm2.forward(&queries)?;
-
-        let mlp = self.lin2.forward(&self.lin1.forward(&queries)?.f_relu()?)?;
-        let queries = self.norm3.forward(&queries.f_add(&mlp)?)?;
+        let queries = self.token_mlp(&queries, &attn)?;
 
         let q = queries.f_add(query_pe)?;
         let (p, vw) = self
@@ -541,13 +258,24 @@ impl KeyUpdate {
             rstd: self.rstd.f_narrow(0, start, n)?,
         })
     }
+
+    /// The row statistics as per-position factors of per-head scores: reciprocal standard
+    /// deviations and means, `(B, 1, 1, L)` each.
+    fn per_position(&self) -> Result<(Tensor, Tensor), SamError> {
+        let s = self.mean.size();
+        let (b, l) = (s[0], s[1]);
+        Ok((
+            self.rstd.f_view([b, 1, 1, l])?,
+            self.mean.f_view([b, 1, 1, l])?,
+        ))
+    }
 }
 
 /// Weight-only constants of [`MaskDecoder::upscale_first`] (W0 the first transposed
 /// convolution as a `(256, 256)` matrix, Γᵢ/βᵢ block i's norm4, bᵢ its image-to-token output
 /// bias, b0 the convolution's bias).
 #[derive(Debug)]
-struct Up0Factors {
+pub(super) struct Up0Factors {
     /// `Γ₁Γ₂W0`.
     m12: Tensor,
     /// `Γ₂W0`.
@@ -562,7 +290,11 @@ struct Up0Factors {
 }
 
 impl Up0Factors {
-    fn new(layers: &[TwoWayBlock; 2], w0: &Tensor, b0: &Tensor) -> Result<Self, SamError> {
+    pub(super) fn new(
+        layers: &[TwoWayBlock; 2],
+        w0: &Tensor,
+        b0: &Tensor,
+    ) -> Result<Self, SamError> {
         let g1 = layers[0].norm4.weight.f_view([EMBED_DIM, 1])?;
         let g2 = layers[1].norm4.weight.f_view([EMBED_DIM, 1])?;
         let m2 = w0.f_mul(&g2)?.f_contiguous()?;
@@ -645,76 +377,93 @@ impl FirstKeys<'_> {
         pos_proj: &Tensor,
     ) -> Result<Tensor, SamError> {
         let s = th.size();
-        let (b, t, ch) = (s[0], s[2], s[3]);
+        let (b, t) = (s[0], s[2]);
         let l = self.side.src.size()[1];
         let u = self.update;
-        let r = u.vw.size()[1];
+        let (rstd, mean) = u.per_position()?;
         let wg = w.f_mul(self.gamma)?;
-        let head_col =
-            |v: Tensor| -> Result<Tensor, SamError> { Ok(v.f_view([1, NUM_HEADS, ch, 1])?) };
-        let ck =
-            u.vw.f_matmul(&wg.f_transpose(0, 1)?)?
-                .f_view([b, r, NUM_HEADS, ch])?
-                .f_permute([0, 2, 1, 3])?; // (B, H, 56, ch)
-        let cq = ck
-            .f_matmul(&th.f_transpose(2, 3)?)? // (B, H, 56, T)
-            .f_permute([0, 1, 3, 2])?
-            .f_reshape([b, NUM_HEADS * t, r])?;
-        let upd = cq.f_bmm(&u.p)?.f_view([b, NUM_HEADS, t, l])?;
-        let ones = [1i64].as_slice();
-        let kb = th.f_matmul(&head_col(wg.f_mv(self.b1)?)?)?; // (B, H, T, 1)
-        let k1 = th.f_matmul(&head_col(wg.f_sum_dim_intlist(
-            ones,
-            false,
-            Kind::Float,
-        )?)?)?;
         let mut inner = head_matmul(th, src_proj)?;
-        let _ = inner.f_add_(&upd)?;
-        let _ = inner.f_add_(&kb)?;
-        let _ = inner.f_sub_(&u.mean.f_view([b, 1, 1, l])?.f_mul(&k1)?)?;
-        let _ = inner.f_mul_(&u.rstd.f_view([b, 1, 1, l])?)?;
+        add_update_scores(&mut inner, th, u, &wg, Some(self.b1), &mean)?;
+        let _ = inner.f_mul_(&rstd)?;
         let _ = inner.f_add_(&head_matmul(th, pos_proj)?)?;
         if let Some(bias) = bias {
             let c = w.f_mv(self.beta)?.f_add(bias)?;
-            let _ = inner.f_add_(&th.f_matmul(&head_col(c)?)?)?;
+            let _ = inner.f_add_(&head_dot(th, c)?)?;
         }
         Ok(inner.f_view([b, NUM_HEADS * t, l])?)
     }
 }
 
-/// Scores `(B, H, T, L)` of per-head token vectors `th` `(B, H, T, ch)` against an update
-/// `Pᵀ·VW` projected by `w` `(internal, 256)`: `Pᵀ·(VW·wᵀ·th)` through the update's ranks.
-fn rank_scores(u: &KeyUpdate, w: &Tensor, th: &Tensor) -> Result<Tensor, SamError> {
+/// Adds to the scores `acc` `(B, H, T, L)` of per-head token vectors `th` `(B, H, T, ch)`
+/// against image tokens `x` projected by `w` `(internal, 256)` the change made by an update
+/// `x' = x + Pᵀ·VW + b` before the normalisation's scale: the update's ranks
+/// `Pᵀ·(VW·wᵀ·th)`, the bias `th·(w b)` (when given) and the centring `−μ ⊙ th·(w·1)`
+/// (`mean` `(B, 1, 1, L)`, [`KeyUpdate::per_position`]).
+fn add_update_scores(
+    acc: &mut Tensor,
+    th: &Tensor,
+    u: &KeyUpdate,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    mean: &Tensor,
+) -> Result<(), SamError> {
     let s = th.size();
-    let (b, t, ch) = (s[0], s[2], s[3]);
+    let (bs, t, ch) = (s[0], s[2], s[3]);
     let l = u.p.size()[2];
     let r = u.vw.size()[1];
     let ck =
         u.vw.f_matmul(&w.f_transpose(0, 1)?)?
-            .f_view([b, r, NUM_HEADS, ch])?
+            .f_view([bs, r, NUM_HEADS, ch])?
             .f_permute([0, 2, 1, 3])?; // (B, H, r, ch)
     let cq = ck
         .f_matmul(&th.f_transpose(2, 3)?)? // (B, H, r, T)
         .f_permute([0, 1, 3, 2])?
-        .f_reshape([b, NUM_HEADS * t, r])?;
-    Ok(cq.f_bmm(&u.p)?.f_view([b, NUM_HEADS, t, l])?)
+        .f_reshape([bs, NUM_HEADS * t, r])?;
+    let _ = acc.f_add_(&cq.f_bmm(&u.p)?.f_view([bs, NUM_HEADS, t, l])?)?;
+    if let Some(b) = b {
+        let _ = acc.f_add_(&head_dot(th, w.f_mv(b)?)?)?;
+    }
+    let _ = acc.f_sub_(&mean.f_mul(&head_dot(th, row_sums(w)?)?)?)?;
+    Ok(())
 }
 
-/// `Σ_r p(r) (Pᵀ·VW·wᵀ)(r)` per head, `(B, H, T, ch)`, for weights `p` `(B, H, T, L)`.
-fn rank_values(u: &KeyUpdate, w: &Tensor, p: &Tensor) -> Result<Tensor, SamError> {
+/// Adds to the per-head attention output `acc` `(B, H, T, ch)` of weights `p` `(B, H, T, L)`
+/// over image tokens `x` projected by `w` `(internal, 256)` the change made by an update
+/// `x' = x + Pᵀ·VW + b` before the normalisation's scale (already in `p`): the update's
+/// ranks `Σ_l p (Pᵀ·VW·wᵀ)`, the bias `(Σ_l p)·(w b)` and the centring `−(Σ_l p μ)·(w·1)`
+/// (`mean` `(B, 1, 1, L)`, [`KeyUpdate::per_position`]).
+fn add_update_values(
+    acc: &mut Tensor,
+    p: &Tensor,
+    u: &KeyUpdate,
+    w: &Tensor,
+    b: &Tensor,
+    mean: &Tensor,
+) -> Result<(), SamError> {
     let s = p.size();
-    let (b, t, l) = (s[0], s[2], s[3]);
+    let (bs, t, l) = (s[0], s[2], s[3]);
     let r = u.vw.size()[1];
     let ch = w.size()[0] / NUM_HEADS;
     let pp = p
-        .f_view([b, NUM_HEADS * t, l])?
+        .f_view([bs, NUM_HEADS * t, l])?
         .f_bmm(&u.p.f_transpose(1, 2)?)?
-        .f_view([b, NUM_HEADS, t, r])?;
+        .f_view([bs, NUM_HEADS, t, r])?;
     let cv =
         u.vw.f_matmul(&w.f_transpose(0, 1)?)?
-            .f_view([b, r, NUM_HEADS, ch])?
+            .f_view([bs, r, NUM_HEADS, ch])?
             .f_permute([0, 2, 1, 3])?; // (B, H, r, ch)
-    Ok(pp.f_matmul(&cv)?)
+    let _ = acc.f_add_(&pp.f_matmul(&cv)?)?;
+    let last = [-1i64].as_slice();
+    let sp = p.f_sum_dim_intlist(last, true, Kind::Float)?;
+    let spm = p.f_mul(mean)?.f_sum_dim_intlist(last, true, Kind::Float)?;
+    let _ = acc.f_add_(&sp.f_mul(&head_row(w.f_mv(b)?)?)?)?;
+    let _ = acc.f_sub_(&spm.f_mul(&head_row(row_sums(w)?)?)?)?;
+    Ok(())
+}
+
+/// `w·1`: the sums over the 256 input channels of a `(internal, 256)` weight, `(internal,)`.
+fn row_sums(w: &Tensor) -> Result<Tensor, SamError> {
+    Ok(w.f_sum_dim_intlist([1i64].as_slice(), false, Kind::Float)?)
 }
 
 /// `a` `(B, H, M, K)` times a shared per-head `x` `(1, H, K, N)` as one `H`-batched product
@@ -743,150 +492,7 @@ fn head_row(v: Tensor) -> Result<Tensor, SamError> {
     Ok(v.f_view([1, NUM_HEADS, 1, ch])?)
 }
 
-/// A 3-layer MLP with ReLU between layers (`MLP` of `mask_decoder.py`).
-#[derive(Debug)]
-struct Mlp3 {
-    layers: [Linear; 3],
-}
-
-impl Mlp3 {
-    fn load(w: &WeightStore, p: &str, cin: i64, hidden: i64, cout: i64) -> Result<Self, SamError> {
-        Ok(Self {
-            layers: [
-                Linear::load(w, &format!("{p}.layers.0"), cin, hidden)?,
-                Linear::load(w, &format!("{p}.layers.1"), hidden, hidden)?,
-                Linear::load(w, &format!("{p}.layers.2"), hidden, cout)?,
-            ],
-        })
-    }
-
-    fn forward(&self, x: &Tensor) -> Result<Tensor, SamError> {
-        let x = self.layers[0].forward(x)?.f_relu()?;
-        let x = self.layers[1].forward(&x)?.f_relu()?;
-        self.layers[2].forward(&x)
-    }
-}
-
-/// Which masks the decoder returns.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum MaskOutput {
-    /// The three multimask tokens (`multimask_output=True`).
-    Multi,
-    /// The single-mask token (`multimask_output=False`).
-    Single,
-    /// All four tokens, single-mask token first.
-    All,
-}
-
-impl MaskOutput {
-    fn range(self) -> (i64, i64) {
-        match self {
-            MaskOutput::Multi => (1, 3),
-            MaskOutput::Single => (0, 1),
-            MaskOutput::All => (0, 4),
-        }
-    }
-}
-
-/// SAM's mask decoder (weights `mask_decoder.*`).
-#[derive(Debug)]
-pub struct MaskDecoder {
-    output_tokens: Tensor,
-    layers: [TwoWayBlock; 2],
-    final_attn: Attention,
-    norm_final: LayerNorm,
-    /// Constants of [`MaskDecoder::upscale_first`].
-    up0_fact: Up0Factors,
-    up_norm_w: Tensor,
-    up_norm_b: Tensor,
-    /// Second transposed convolution as a `(64, [ei, ej, c])` matrix.
-    up1_mat: Tensor,
-    up1_b: Tensor,
-    hyper: Vec<Mlp3>,
-    iou_head: Mlp3,
-}
-
 impl MaskDecoder {
-    pub(crate) fn load(w: &WeightStore) -> Result<Self, SamError> {
-        let p = "mask_decoder";
-        let iou_token = w.get(&format!("{p}.iou_token.weight"), &[1, EMBED_DIM])?;
-        let mask_tokens = w.get(
-            &format!("{p}.mask_tokens.weight"),
-            &[NUM_MASK_TOKENS, EMBED_DIM],
-        )?;
-        let t = format!("{p}.transformer");
-        let c4 = EMBED_DIM / 4;
-        let c8 = EMBED_DIM / 8;
-        let layers = [
-            TwoWayBlock::load(w, &format!("{t}.layers.0"), true)?,
-            TwoWayBlock::load(w, &format!("{t}.layers.1"), false)?,
-        ];
-        let up0_mat = w
-            .get(
-                &format!("{p}.output_upscaling.0.weight"),
-                &[EMBED_DIM, c4, 2, 2],
-            )?
-            .f_permute([0, 2, 3, 1])?
-            .f_reshape([EMBED_DIM, 4 * c4])?
-            .f_contiguous()?;
-        let up0_b = w.get(&format!("{p}.output_upscaling.0.bias"), &[c4])?;
-        let up0_fact = Up0Factors::new(&layers, &up0_mat, &up0_b)?;
-        Ok(Self {
-            output_tokens: Tensor::f_cat(&[iou_token, mask_tokens], 0)?,
-            layers,
-            final_attn: Attention::load(w, &format!("{t}.final_attn_token_to_image"), DOWNSAMPLE)?,
-            norm_final: LayerNorm::load(w, &format!("{t}.norm_final_attn"), EMBED_DIM)?,
-            up0_fact,
-            up_norm_w: w.get(&format!("{p}.output_upscaling.1.weight"), &[c4])?,
-            up_norm_b: w.get(&format!("{p}.output_upscaling.1.bias"), &[c4])?,
-            up1_mat: w
-                .get(&format!("{p}.output_upscaling.3.weight"), &[c4, c8, 2, 2])?
-                .f_permute([0, 2, 3, 1])?
-                .f_reshape([c4, 4 * c8])?
-                .f_contiguous()?,
-            up1_b: w.get(&format!("{p}.output_upscaling.3.bias"), &[c8])?,
-            hyper: (0..NUM_MASK_TOKENS)
-                .map(|i| {
-                    Mlp3::load(
-                        w,
-                        &format!("{p}.output_hypernetworks_mlps.{i}"),
-                        EMBED_DIM,
-                        EMBED_DIM,
-                        c8,
-                    )
-                })
-                .collect::<Result<_, _>>()?,
-            iou_head: Mlp3::load(
-                w,
-                &format!("{p}.iou_prediction_head"),
-                EMBED_DIM,
-                256,
-                NUM_MASK_TOKENS,
-            )?,
-        })
-    }
-
-    /// Masks and IoU predictions for a batch of prompts on one image.
-    ///
-    /// * `image_embedding`: `(1, 256, 64, 64)`;
-    /// * `image_pe`: `(1, 256, 64, 64)` ([`PromptEncoder::dense_pe`]);
-    /// * `sparse`: `(B, N, 256)` ([`PromptEncoder::embed`]).
-    ///
-    /// Returns low-resolution mask logits `(B, M, 256, 256)` and IoU predictions `(B, M)`, M
-    /// given by `output`.
-    pub(crate) fn forward(
-        &self,
-        image_embedding: &Tensor,
-        image_pe: &Tensor,
-        sparse: &Tensor,
-        dense: &Tensor,
-        output: MaskOutput,
-    ) -> Result<(Tensor, Tensor), SamError> {
-        let (masks, iou, _) =
-            self.forward_filtered(image_embedding, image_pe, sparse, dense, output, None, None)?;
-        Ok((masks, iou))
-    }
-
     /// The prompt-independent image-side tensors of one image ([`ImageSide`]).
     pub(crate) fn image_side(
         &self,
@@ -941,10 +547,19 @@ impl MaskDecoder {
         })
     }
 
-    /// As [`MaskDecoder::forward`], with masks only for the prompts of which at least one
-    /// output has a predicted IoU above `iou_above` (the IoU head reads the tokens only, so
-    /// the upscaling of the other prompts can be skipped). Returns the masks `(K, M, 256, 256)`
-    /// of the K kept prompts, the IoUs `(B, M)` of all, and the kept prompt indices.
+    /// Masks and IoU predictions for a batch of prompts on one image, with masks only for
+    /// the prompts of which at least one output has a predicted IoU above `iou_above` (all
+    /// when `None`; the IoU head reads the tokens only, so the upscaling of the other prompts
+    /// can be skipped).
+    ///
+    /// * `image_embedding`: `(1, 256, 64, 64)`;
+    /// * `image_pe`: `(1, 256, 64, 64)` ([`super::PromptEncoder::dense_pe`]);
+    /// * `sparse`: `(B, N, 256)` ([`super::PromptEncoder::embed`]);
+    /// * `dense`: `(1, 256, 1, 1)` ([`super::PromptEncoder::no_mask_dense`]);
+    /// * `side`: [`MaskDecoder::image_side`] of the same image, computed here when `None`.
+    ///
+    /// Returns the low-resolution mask logits `(K, M, 256, 256)` of the K kept prompts, the
+    /// IoU predictions `(B, M)` of all, and the kept prompt indices; M given by `output`.
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn forward_filtered(
         &self,
@@ -1011,7 +626,8 @@ impl MaskDecoder {
             let _s = tracing::trace_span!("sam.decoder.transformer", batch = b).entered();
             let l0 = &self.layers[0];
             let shared_q = (b > 1).then_some(&side.l0_q);
-            let (q, k, u0) = l0.forward(&queries, &keys, &tokens, &key_pe, None, shared_q)?;
+            let (q, k, u0) =
+                l0.forward_factored(&queries, &keys, &tokens, &key_pe, None, shared_q)?;
             let first = FirstKeys {
                 side,
                 update: &u0,
@@ -1020,7 +636,7 @@ impl MaskDecoder {
                 b1: &l0.i2t.out.bias,
             };
             let (q, k, u1) =
-                self.layers[1].forward(&q, &k, &tokens, &key_pe, Some(&first), None)?;
+                self.layers[1].forward_factored(&q, &k, &tokens, &key_pe, Some(&first), None)?;
             // The image tokens themselves (`k`) are not read again: the final attention and
             // the upscaling go through the factors.
             drop(k);
@@ -1186,26 +802,4 @@ impl MaskDecoder {
             .f_permute([0, 7, 1, 3, 5, 2, 4, 6])?
             .f_reshape([b, m, 4 * n, 4 * n])?)
     }
-
-    /// The dense prompt embedding used when no mask is given.
-    pub(crate) fn no_mask_dense(prompt: &PromptEncoder) -> Result<Tensor, SamError> {
-        prompt.no_mask_dense()
-    }
-}
-
-/// `(1, 256, 64, 64)` check of an image embedding.
-pub(crate) fn check_embedding(e: &Tensor, device: Device) -> Result<(), SamError> {
-    let s = e.size();
-    if s != [1, EMBED_DIM, EMBED_SIZE, EMBED_SIZE] {
-        return Err(SamError::Input(format!(
-            "an image embedding is (1, {EMBED_DIM}, {EMBED_SIZE}, {EMBED_SIZE}), got {s:?}"
-        )));
-    }
-    if e.device() != device {
-        return Err(SamError::Input(format!(
-            "the image embedding is on {:?}, the model on {device:?}",
-            e.device()
-        )));
-    }
-    Ok(())
 }
