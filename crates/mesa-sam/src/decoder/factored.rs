@@ -61,9 +61,7 @@ impl Attention {
         let pr = p.f_mul(&r1)?; // (B, H, T, L)
         let mut out = head_matmul(&pr, &f.side.t2i_vs.f_transpose(2, 3)?)?;
         add_update_values(&mut out, &pr, u, &wvg, f.b1, &mu1)?;
-        let _ = out.f_add_(&head_row(self.v.weight.f_mv(f.beta)?.f_add(&self.v.bias)?)?)?;
-        let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
-        Ok(self.out.forward(&out)?)
+        self.values_out(out, f.beta)
     }
 
     /// The token-to-image attention on the image tokens after the second block,
@@ -80,8 +78,6 @@ impl Attention {
         u2: &KeyUpdate,
         second: &TwoWayBlock,
     ) -> Result<Tensor, SamError> {
-        let s = q.size();
-        let (b, t) = (s[0], s[1]);
         let ch = self.internal / NUM_HEADS;
         let u1 = f.update;
         let (g2, beta2, b2) = (
@@ -112,7 +108,16 @@ impl Attention {
         let mut out = head_matmul(&pr12, &f.side.fin_vs.f_transpose(2, 3)?)?;
         add_update_values(&mut out, &pr12, u1, &wv12, f.b1, &mu1)?;
         add_update_values(&mut out, &pr2, u2, &wv2, &beta1_b2, &mu2)?;
-        let _ = out.f_add_(&head_row(self.v.weight.f_mv(beta2)?.f_add(&self.v.bias)?)?)?;
+        self.values_out(out, beta2)
+    }
+
+    /// The attention output from its per-head values `out` `(B, H, T, ch)` over normalised
+    /// image tokens `LN(x)·Γ + β`, computed without their `W_vβ + b_v` (the attention weights
+    /// sum to 1 over positions, so it is added once): heads merged, then `out_proj`.
+    fn values_out(&self, mut out: Tensor, beta: &Tensor) -> Result<Tensor, SamError> {
+        let s = out.size();
+        let (b, t) = (s[0], s[2]);
+        let _ = out.f_add_(&head_row(self.v.weight.f_mv(beta)?.f_add(&self.v.bias)?)?)?;
         let out = out.f_transpose(1, 2)?.f_reshape([b, t, self.internal])?;
         Ok(self.out.forward(&out)?)
     }
