@@ -19,7 +19,20 @@
 //!   header before decoding → [`ImageError::ImageTooLarge`];
 //! * a CMYK JPEG, or any other format (BMP, GIF, TIFF, WebP, …) or unrecognised content →
 //!   [`ImageError::UnsupportedImage`], listing [`SUPPORTED_IMAGE_FORMATS`];
+//! * a JPEG whose entropy-coded data is damaged (bytes overwritten or missing inside a scan),
+//!   found by an exact walk of its Huffman-coded data (`jpeg_entropy`) or by a libjpeg warning
+//!   → [`ImageError::Corrupt`] saying what and where, unless [`DecodeOptions::jpeg`] is
+//!   [`JpegStrictness::Lenient`];
 //! * anything the decoder itself refuses → [`ImageError::Corrupt`] with its message.
+//!
+//! Strict is the default: libjpeg (and so OpenCV and PIL) decodes a damaged JPEG without error,
+//! painting the damaged part and every block after it with garbage or grey, and features found
+//! there would be matched as if they were the scene's. A damaged input is reported instead of
+//! silently matched; [`JpegStrictness::Lenient`] decodes such files as OpenCV and PIL do.
+//! Undamaged files give the same pixels in both modes. JPEG has no checksum: damage that leaves
+//! the entropy-coded data consistent (a run of bytes that still decodes to valid blocks, the
+//! right number of them) cannot be detected by any decoder; see `docs/image.md` for the shares
+//! found.
 
 use std::io::Cursor;
 use std::panic::{catch_unwind, AssertUnwindSafe};
@@ -28,6 +41,9 @@ use std::path::Path;
 use image::ImageFormat;
 use mesa_core::RgbImage;
 
+use crate::jpeg_entropy::check_entropy_coded_data;
+use crate::jpeg_markers::{jpeg_sof_dimensions, jpeg_structure};
+use crate::libjpeg::{decompress_builder, LibjpegStop};
 use crate::ImageError;
 
 /// Largest width or height (pixels) of an image that is decoded.
@@ -43,16 +59,54 @@ pub const SUPPORTED_IMAGE_FORMATS: &str = "PNG, JPEG";
 /// bounds the decoder's allocation at [`MAX_IMAGE_PIXELS`] such pixels.
 const MAX_BYTES_PER_PIXEL: u64 = 8;
 
-/// Reads an image file (PNG or JPEG) as RGB8, strictly: a truncated file, a size above the
-/// bounds or another format is an error naming the file (see the module documentation).
+/// How image files are decoded ([`load_rgb_with`], [`decode_rgb_with`]); the default is the
+/// strict decoding of [`load_rgb`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DecodeOptions {
+    /// Whether a JPEG whose entropy-coded data is damaged is refused or decoded.
+    pub jpeg: JpegStrictness,
+}
+
+/// What decoding does with a JPEG whose entropy-coded data is damaged (libjpeg warns at most,
+/// and goes on). A file cut short, too large or not PNG/JPEG is refused either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum JpegStrictness {
+    /// Refuse it with [`ImageError::Corrupt`] (the default): the Huffman-coded data is walked
+    /// exactly before decoding, and any libjpeg warning but one about metadata that does not
+    /// enter the pixels (an unknown JFIF revision) stops the decode.
+    #[default]
+    Strict,
+    /// Decode it as libjpeg, OpenCV and PIL do, damaged part included, without error (no walk,
+    /// warnings ignored).
+    Lenient,
+}
+
+/// Reads an image file (PNG or JPEG) as RGB8, strictly: a truncated or damaged file, a size
+/// above the bounds or another format is an error naming the file (see the module
+/// documentation). [`load_rgb_with`] with the default [`DecodeOptions`].
 pub fn load_rgb(path: &Path) -> Result<RgbImage, ImageError> {
+    load_rgb_with(path, DecodeOptions::default())
+}
+
+/// Reads an image file (PNG or JPEG) as RGB8 with `options`.
+pub fn load_rgb_with(path: &Path, options: DecodeOptions) -> Result<RgbImage, ImageError> {
     let bytes = std::fs::read(path).map_err(|e| ImageError::io(path, e))?;
-    decode_rgb(path, &bytes)
+    decode_rgb_with(path, &bytes, options)
 }
 
 /// Decodes the bytes of an image file (PNG or JPEG) as RGB8, with the checks of [`load_rgb`];
 /// `path` is only used in errors.
 pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
+    decode_rgb_with(path, bytes, DecodeOptions::default())
+}
+
+/// Decodes the bytes of an image file (PNG or JPEG) as RGB8 with `options`; `path` is only
+/// used in errors.
+pub fn decode_rgb_with(
+    path: &Path,
+    bytes: &[u8],
+    options: DecodeOptions,
+) -> Result<RgbImage, ImageError> {
     if bytes.is_empty() {
         return Err(ImageError::EmptyFile {
             path: path.to_path_buf(),
@@ -82,16 +136,18 @@ pub fn decode_rgb(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
         check_size(path, w, h)?;
     }
     if format == ImageFormat::Jpeg {
-        if let Err(detail) = jpeg_structure(bytes) {
-            return Err(ImageError::TruncatedImage {
-                path: path.to_path_buf(),
-                format: name,
-                detail,
-            });
+        let structure = jpeg_structure(bytes).map_err(|detail| ImageError::TruncatedImage {
+            path: path.to_path_buf(),
+            format: name,
+            detail,
+        })?;
+        if options.jpeg == JpegStrictness::Strict {
+            check_entropy_coded_data(bytes, &structure.segments)
+                .map_err(|detail| damaged(path, &detail))?;
         }
     }
     let img = match format {
-        ImageFormat::Jpeg => decode_jpeg(path, bytes)?,
+        ImageFormat::Jpeg => decode_jpeg(path, bytes, options.jpeg)?,
         _ => decode_png(path, bytes)?,
     };
     if img.width() == 0 || img.height() == 0 {
@@ -146,18 +202,24 @@ fn decode_png(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
 
 /// JPEG through libjpeg-turbo's decoder, with libjpeg's (and OpenCV's and PIL's) settings.
 ///
-/// libjpeg reports a fatal error by unwinding out of the C code (`mozjpeg`'s error manager
-/// resumes a panic with the message, without the panic hook); it is caught here and returned
-/// as [`ImageError::Corrupt`]. Warnings (such as a corrupt entropy segment) are not fatal in
-/// libjpeg and are not either here: OpenCV and PIL decode such files too.
-fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
+/// libjpeg reports a fatal error by unwinding out of the C code (the error manager of
+/// [`crate::libjpeg`] resumes a panic with the message, without the panic hook), and so does a
+/// warning about damaged data in [`JpegStrictness::Strict`]; the unwind is caught here and
+/// returned as [`ImageError::Corrupt`]. In [`JpegStrictness::Lenient`] warnings are ignored, as
+/// OpenCV and PIL do.
+fn decode_jpeg(
+    path: &Path,
+    bytes: &[u8],
+    strictness: JpegStrictness,
+) -> Result<RgbImage, ImageError> {
     let name = "JPEG";
     enum Outcome {
         Pixels(usize, usize, Vec<u8>),
         Cmyk,
     }
     let run = || -> std::io::Result<Outcome> {
-        let mut d = mozjpeg::Decompress::new_mem(bytes)?;
+        let refuse_damage = strictness == JpegStrictness::Strict;
+        let mut d = decompress_builder(refuse_damage).from_mem(bytes)?;
         if matches!(
             d.color_space(),
             mozjpeg::ColorSpace::JCS_CMYK | mozjpeg::ColorSpace::JCS_YCCK
@@ -182,12 +244,19 @@ fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
             ))
         }
         Err(payload) => {
-            let message = payload
-                .downcast_ref::<String>()
-                .cloned()
-                .or_else(|| payload.downcast_ref::<&str>().map(|s| s.to_string()))
-                .unwrap_or_else(|| "libjpeg fatal error".to_string());
-            return Err(ImageError::corrupt(path, name, message));
+            let detail = match payload.downcast::<LibjpegStop>() {
+                Ok(stop) => match *stop {
+                    LibjpegStop::Fatal(message) => message,
+                    LibjpegStop::Damaged(warning) => return Err(damaged(path, &warning)),
+                },
+                // A panic of the Rust side of the decoder: its message.
+                Err(other) => other
+                    .downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| other.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_else(|| "libjpeg fatal error".to_string()),
+            };
+            return Err(ImageError::corrupt(path, name, detail));
         }
     };
     match outcome {
@@ -214,6 +283,18 @@ fn decode_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage, ImageError> {
                 .map_err(|e| ImageError::corrupt(path, name, e.to_string()))
         }
     }
+}
+
+/// The refusal of a JPEG whose entropy-coded data is damaged (strict decoding).
+fn damaged(path: &Path, what: &str) -> ImageError {
+    ImageError::corrupt(
+        path,
+        "JPEG",
+        format!(
+            "damaged image data: {what} (strict decoding refuses it; JpegStrictness::Lenient \
+             decodes it as OpenCV and PIL do)"
+        ),
+    )
 }
 
 fn unsupported(path: &Path, format: String) -> ImageError {
@@ -283,129 +364,9 @@ fn png_ihdr_dimensions(bytes: &[u8]) -> Option<(u32, u32)> {
     Some((w, h))
 }
 
-/// Whether `m` is a start-of-frame marker (`SOF0`–`SOF15` but `DHT`, `JPG` and `DAC`).
-fn is_sof(m: u8) -> bool {
-    matches!(m, 0xC0..=0xCF) && !matches!(m, 0xC4 | 0xC8 | 0xCC)
-}
-
-/// Width and height of the first `SOFn` segment met walking the markers from `SOI` (segments
-/// skipped by their length, so a thumbnail inside `APP1` is not looked into).
-fn jpeg_sof_dimensions(bytes: &[u8]) -> Option<(u32, u32)> {
-    let mut i = 2usize;
-    if bytes.get(..2)? != [0xFF, 0xD8] {
-        return None;
-    }
-    loop {
-        while *bytes.get(i)? != 0xFF {
-            i += 1;
-        }
-        while *bytes.get(i)? == 0xFF {
-            i += 1;
-        }
-        let m = *bytes.get(i)?;
-        i += 1;
-        if matches!(m, 0x00 | 0x01 | 0xD0..=0xD8) {
-            continue;
-        }
-        if m == 0xD9 || m == 0xDA {
-            return None; // End of image or the first scan: no frame header before it.
-        }
-        let len = usize::from(u16::from_be_bytes([*bytes.get(i)?, *bytes.get(i + 1)?]));
-        if is_sof(m) {
-            let h = u16::from_be_bytes([*bytes.get(i + 3)?, *bytes.get(i + 4)?]);
-            let w = u16::from_be_bytes([*bytes.get(i + 5)?, *bytes.get(i + 6)?]);
-            return Some((u32::from(w), u32::from(h)));
-        }
-        i += len.max(2);
-    }
-}
-
-/// Walks the marker structure of a JPEG from `SOI` to `EOI` (`FF D9`): marker segments are
-/// skipped by their length, entropy-coded data after `SOS` is scanned to the next marker (`FF`
-/// followed by a byte other than `00`, fill `FF` or `RSTn`). `Ok` with the offset just past `EOI`
-/// (the bytes after it are not looked at); `Err` saying where the data ends when it ends first.
-fn jpeg_structure(bytes: &[u8]) -> Result<usize, String> {
-    let n = bytes.len();
-    let cut = |what: &str| {
-        format!(
-            "the file ends ({n} bytes) {what}, before the end-of-image marker (FF D9): \
-             the rest of the picture is missing"
-        )
-    };
-    if bytes.get(..2) != Some(&[0xFF, 0xD8][..]) {
-        return Err(cut("inside the start-of-image marker"));
-    }
-    let mut i = 2usize;
-    let mut scans = 0usize;
-    loop {
-        // Between segments: skip stray bytes to the next marker, then its fill bytes.
-        while i < n && bytes[i] != 0xFF {
-            i += 1;
-        }
-        while i < n && bytes[i] == 0xFF {
-            i += 1;
-        }
-        let Some(&m) = bytes.get(i) else {
-            return Err(if scans == 0 {
-                cut("in the headers, before any image data")
-            } else {
-                cut(&format!("after scan {scans}"))
-            });
-        };
-        i += 1;
-        match m {
-            0xD9 => return Ok(i),
-            0x00 | 0x01 | 0xD0..=0xD8 => continue,
-            _ => {}
-        }
-        let (Some(&hi), Some(&lo)) = (bytes.get(i), bytes.get(i + 1)) else {
-            return Err(cut(&format!("inside the length of marker FF {m:02X}")));
-        };
-        let len = usize::from(u16::from_be_bytes([hi, lo]));
-        if len < 2 || i + len > n {
-            return Err(cut(&format!(
-                "inside the segment of marker FF {m:02X} at byte {} (declared {len} bytes long)",
-                i - 2
-            )));
-        }
-        i += len;
-        if m != 0xDA {
-            continue;
-        }
-        // Entropy-coded data of a scan: up to the next marker that is not RSTn.
-        scans += 1;
-        let start = i;
-        loop {
-            while i < n && bytes[i] != 0xFF {
-                i += 1;
-            }
-            let mut j = i;
-            while j < n && bytes[j] == 0xFF {
-                j += 1;
-            }
-            match bytes.get(j) {
-                None => {
-                    return Err(cut(&format!(
-                        "inside the entropy-coded data of scan {scans} (which starts at byte \
-                         {start})"
-                    )))
-                }
-                Some(0x00) | Some(0xD0..=0xD7) => i = j + 1,
-                Some(_) => break, // A marker: `i` is at its first FF.
-            }
-        }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn sof_markers() {
-        assert!(is_sof(0xC0) && is_sof(0xC2) && is_sof(0xCF));
-        assert!(!is_sof(0xC4) && !is_sof(0xC8) && !is_sof(0xCC) && !is_sof(0xDA));
-    }
 
     #[test]
     fn size_bound_is_inclusive() {
@@ -415,19 +376,5 @@ mod tests {
         assert!(check_size(p, 10_001, 10_000).is_err());
         assert!(check_size(p, MAX_IMAGE_SIDE + 1, 1).is_err());
         assert!(check_size(p, 1, MAX_IMAGE_SIDE + 1).is_err());
-    }
-
-    #[test]
-    fn structure_walk_skips_stuffed_bytes_and_restart_markers() {
-        // SOI, SOS (len 2, no components: only the walk cares), data with FF 00 and RST0, EOI.
-        let jpeg = [
-            0xFF, 0xD8, 0xFF, 0xDA, 0x00, 0x02, 0x12, 0xFF, 0x00, 0x34, 0xFF, 0xD0, 0x56, 0xFF,
-            0xFF, 0xD9, 0x00, 0x00,
-        ];
-        assert_eq!(jpeg_structure(&jpeg), Ok(16));
-        assert!(jpeg_structure(&jpeg[..13]).is_err());
-        assert!(jpeg_structure(&jpeg[..15]).is_err());
-        assert!(jpeg_structure(&[0xFF]).is_err());
-        assert!(jpeg_structure(&[]).is_err());
     }
 }
