@@ -5,7 +5,9 @@ use std::path::PathBuf;
 
 use serde::Serialize;
 
-use crate::cmd_features::{load_rgb, write_json, NetArgs};
+use crate::atomic_out::AtomicOut;
+use crate::cmd_features::{load_rgb, NetArgs};
+use crate::Internal;
 
 /// Arguments of `mesa points`.
 #[derive(clap::Args, Debug)]
@@ -37,9 +39,15 @@ pub struct Args {
     /// Output JSON: {"correspondences": [[x0, y0, x1, y1, score], …] in each image's frame
     /// (pixel i covers [i, i+1), as `mesa match --points`: the package's pixel-centre keypoints
     /// shifted by half a pixel), "stats": {"timings_ms": {"features", "matching", "total"}}
-    /// (model loading excluded)}.
+    /// (model loading excluded)}. Its folder is created; checked before any work, written
+    /// atomically.
     #[arg(long)]
     pub out: PathBuf,
+    /// PNG of the matches: both images side by side, a line per match coloured by its score
+    /// rank (red lowest, green highest; at most 500 lines, evenly spread over the matches).
+    /// Checked before any work, written atomically, like `--out`.
+    #[arg(long)]
+    pub viz: Option<PathBuf>,
     #[command(flatten)]
     pub net: NetArgs,
 }
@@ -103,6 +111,9 @@ fn aliked_extract(
 
 /// Runs `mesa points`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    // The outputs are checked before any work (model loading, matching).
+    let out_file = AtomicOut::reserve(&args.out, "--out")?;
+    let viz_file = AtomicOut::reserve_optional(args.viz.as_deref(), "--viz")?;
     let img0 = load_rgb(&args.image0)?;
     let img1 = load_rgb(&args.image1)?;
     let (matches, counts, features_ms, started) = match args.matcher {
@@ -167,12 +178,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .into(),
         },
     };
-    write_json(&args.out, &json)?;
+    let text = serde_json::to_vec(&json).map_err(|e| Internal(e.to_string()))?;
+    out_file.commit(&text)?;
     tracing::info!(
         keypoints0 = counts.0,
         keypoints1 = counts.1,
         matches = json.correspondences.len(),
         "points written"
     );
+    if let (Some(p), Some(viz_file)) = (&args.viz, viz_file) {
+        let canvas = crate::viz::point_matches(&img0, &img1, &matches);
+        viz_file.commit_with(|tmp| Ok(mesa_image::save_png(tmp, &canvas)?))?;
+        println!("viz: {}", p.display());
+    }
     Ok(())
 }

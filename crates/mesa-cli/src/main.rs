@@ -5,6 +5,8 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 
 #[cfg(feature = "torch")]
+mod atomic_out;
+#[cfg(feature = "torch")]
 mod cmd_batch;
 mod cmd_crop;
 #[cfg(feature = "torch")]
@@ -20,11 +22,13 @@ mod cmd_points;
 mod cmd_segment;
 mod exit;
 #[cfg(feature = "torch")]
+mod pair_runner;
+#[cfg(feature = "torch")]
 mod progress;
 #[cfg(feature = "torch")]
 mod segmenters;
 #[cfg(feature = "torch")]
-mod viz_match;
+mod viz;
 
 pub use exit::Internal;
 
@@ -133,9 +137,14 @@ fn init_tracing(verbose: u8) {
     } else {
         tracing_subscriber::fmt::format::FmtSpan::NONE
     };
+    // Colour codes only for a person at a terminal: none in pipes and log files, nor when
+    // `NO_COLOR` is set to anything but the empty string (https://no-color.org).
+    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+    let ansi = !no_color && std::io::IsTerminal::is_terminal(&std::io::stderr());
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_span_events(span_events)
         .with_writer(std::io::stderr)
+        .with_ansi(ansi)
         .try_init();
 }
