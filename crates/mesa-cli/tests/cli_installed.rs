@@ -4,7 +4,7 @@
 //! place comes before the project folder the binary was built in), and `mesa match` must run.
 #![cfg(feature = "torch")]
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 
 mod common;
@@ -23,12 +23,6 @@ fn copy_tree(from: &Path, to: &Path) {
     }
 }
 
-fn project_root() -> Option<PathBuf> {
-    option_env!("MESA_PROJECT_ROOT")
-        .filter(|r| !r.is_empty())
-        .map(PathBuf::from)
-}
-
 /// `bin` with no mesa variables, an empty XDG data folder and `cwd` as working directory.
 fn isolated(bin: &Path, cwd: &Path, home: &Path) -> Command {
     let mut c = Command::new(bin);
@@ -43,13 +37,10 @@ fn isolated(bin: &Path, cwd: &Path, home: &Path) -> Command {
 
 #[test]
 fn copied_binary_finds_its_files_and_matches() {
-    let Some(root) = project_root() else {
-        eprintln!("SKIPPED: MESA_PROJECT_ROOT unknown at build time");
-        return;
-    };
     if !weights_present() {
         return;
     }
+    let root = mesa_testkit::project_root();
     let d = common::dir("cli_installed", "copied");
     let install = d.join("install");
     std::fs::create_dir_all(&install).unwrap();

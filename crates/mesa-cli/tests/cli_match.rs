@@ -346,11 +346,7 @@ fn torchscript_matcher_plug_in_and_global_collection() {
 /// land where the exact depth and pose put them (most within 3 px).
 #[test]
 fn points_with_aliked_lightglue_agree_with_the_ground_truth() {
-    if !common::weights_present()
-        || !mesa_aliked::resolve_weights_path(None).exists()
-        || !mesa_lightglue::resolve_aliked_weights_path(None).exists()
-    {
-        eprintln!("SKIPPED: ALIKED or its LightGlue weights missing (run `cargo xtask setup`)");
+    if !common::weights_present() || !common::aliked_lightglue_weights_present() {
         return;
     }
     let d = common::dir("cli_match", "aliked_points");

@@ -104,13 +104,9 @@ fn sam_segments_a_drawn_image_and_names_missing_weights() {
     assert!(stderr.contains("cargo xtask setup"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 
-    let weights =
-        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../weights/mobile_sam.safetensors");
-    if !weights.exists() {
-        eprintln!(
-            "SKIPPED: {} missing (run `cargo xtask setup`)",
-            weights.display()
-        );
+    if mesa_testkit::require_weights("weights/mobile_sam.safetensors", "MobileSAM weights")
+        .is_none()
+    {
         return;
     }
     let out_json = d.join("masks.json");

@@ -84,7 +84,10 @@ fn failed_lines(summary: &Value) -> Vec<u64> {
 #[test]
 fn panicking_pair_is_reported_and_the_batch_goes_on() {
     if !cfg!(debug_assertions) {
-        eprintln!("SKIPPED: MESA_BATCH_TEST_PANIC is honoured by debug builds only");
+        mesa_testkit::skip(
+            "panicking-pair check",
+            "MESA_BATCH_TEST_PANIC is honoured by debug builds only",
+        );
         return;
     }
     if !weights_present() {

@@ -306,14 +306,9 @@ fn pipeline_config_is_validated_whole_at_load_naming_file_and_field() {
 
 #[cfg(feature = "torch")]
 fn shipped_card() -> Option<serde_json::Value> {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/similarity-v4/card.json");
-    match std::fs::read_to_string(&p) {
-        Ok(t) => Some(serde_json::from_str(&t).unwrap()),
-        Err(_) => {
-            eprintln!("SKIPPED: {} missing", p.display());
-            None
-        }
-    }
+    let p = mesa_testkit::require_weights("models/similarity-v4/card.json", "shipped model card")?;
+    let text = std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    Some(serde_json::from_str(&text).unwrap())
 }
 
 #[cfg(feature = "torch")]
@@ -477,7 +472,10 @@ fn match_out_is_checked_before_any_work() {
                 .unwrap();
             assert_refused(&o, &["--out", "cannot write"]);
         } else {
-            eprintln!("SKIPPED: read-only folder check (running as root)");
+            mesa_testkit::skip(
+                "read-only folder check",
+                "running as root, who can write anywhere",
+            );
         }
         std::fs::set_permissions(&ro, std::fs::Permissions::from_mode(0o755)).unwrap();
     }

@@ -2,32 +2,16 @@
 //! into SuperGlue pair lines that `load_superglue_pairs` reads with the right K and T_1←0.
 //! Runs when the project venv has numpy (skips loudly otherwise).
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use mesa_eval::datasets::load_superglue_pairs;
 use mesa_eval::geometry::{Mat3, RigidTransform};
 
-fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 #[test]
 fn scene_info_npz_becomes_pairs_with_the_relative_pose() {
-    let py = std::env::var_os("MESA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
-    let has_numpy = Command::new(&py)
-        .args(["-c", "import numpy"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !has_numpy {
-        eprintln!(
-            "SKIPPED: no python with numpy at {} (run `cargo xtask setup`)",
-            py.display()
-        );
+    let Some(py) = mesa_testkit::require_python_modules(&["numpy"]) else {
         return;
-    }
+    };
     let dir = std::env::temp_dir().join(format!("mesa-megadepth-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let npz = dir.join("scene.npz");
@@ -57,7 +41,7 @@ np.savez(r"{npz}",
     let o = Command::new(&py).args(["-c", &script]).output().unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let o = Command::new(&py)
-        .arg(repo_root().join("tools/megadepth_pairs.py"))
+        .arg(mesa_testkit::project_root().join("tools/megadepth_pairs.py"))
         .arg(&npz)
         .output()
         .unwrap();

@@ -9,30 +9,13 @@ use std::process::Command;
 use mesa_eval::synthetic::{oracle_json, parity_fixture_sets, two_view_set, TwoViewParams};
 use mesa_eval::{estimate_relative_pose, pose_error, PoseConfig};
 
-fn repo_root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
-fn python_with_cv2() -> Option<PathBuf> {
-    let py = std::env::var_os("MESA_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| repo_root().join(".venv/bin/python"));
-    let ok = Command::new(&py)
-        .args(["-c", "import cv2"])
-        .output()
-        .ok()?
-        .status
-        .success();
-    ok.then_some(py)
-}
-
 fn run_oracle(py: &PathBuf, json: &str, tag: &str, runs: u32) -> Vec<(String, f64, f64)> {
     let dir = std::env::temp_dir().join(format!("mesa-eval-oracle-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let input = dir.join("pairs.json");
     std::fs::write(&input, json).unwrap();
     let out = Command::new(py)
-        .arg(repo_root().join("tools/opencv_pose_oracle.py"))
+        .arg(mesa_testkit::project_root().join("tools/opencv_pose_oracle.py"))
         .arg("--input")
         .arg(&input)
         .args(["--runs", &runs.to_string(), "--seed", "0"])
@@ -60,8 +43,7 @@ fn run_oracle(py: &PathBuf, json: &str, tag: &str, runs: u32) -> Vec<(String, f6
 
 #[test]
 fn oracle_reproduces_the_fixture_and_agrees_on_noiseless_sets() {
-    let Some(py) = python_with_cv2() else {
-        eprintln!("SKIPPED: no python with cv2 at .venv/bin/python (or $MESA_PYTHON); run `cargo xtask setup`");
+    let Some(py) = mesa_testkit::require_python_modules(&["cv2", "numpy"]) else {
         return;
     };
     // 1. the committed fixture is current (first 12 pairs, all runs)

@@ -1,21 +1,9 @@
 //! Loader tests on the real sets under `$MESA_DATA_DIR` (skipped loudly when unset).
 
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
-use std::path::PathBuf;
-
 use mesa_eval::area::aor;
 use mesa_eval::datasets::{load_homography_set, GtSpec, RgbdSequence, ScanNetScene};
 use mesa_eval::{GtGeometry, Intrinsics};
-
-fn data_dir() -> Option<PathBuf> {
-    match std::env::var_os("MESA_DATA_DIR") {
-        Some(d) => Some(PathBuf::from(d)),
-        None => {
-            eprintln!("SKIPPED: MESA_DATA_DIR unset");
-            None
-        }
-    }
-}
 
 fn gray(path: &std::path::Path) -> image::GrayImage {
     image::open(path).unwrap().to_luma8()
@@ -51,7 +39,9 @@ fn photometric_agreement(
 
 #[test]
 fn oxford_homographies_map_content_onto_content() {
-    let Some(root) = data_dir() else { return };
+    let Some(root) = mesa_testkit::require_data_dir() else {
+        return;
+    };
     for set in ["oxford-boat", "oxford-graf"] {
         let pairs = load_homography_set(&root.join(set)).unwrap();
         assert_eq!(pairs.len(), 1, "{set}");
@@ -95,7 +85,9 @@ fn oxford_homographies_map_content_onto_content() {
 
 #[test]
 fn rgbd_kinect_depth_warp_is_consistent() {
-    let Some(root) = data_dir() else { return };
+    let Some(root) = mesa_testkit::require_data_dir() else {
+        return;
+    };
     let k = Intrinsics::new(518.0, 519.0, 325.5, 253.5);
     let seq = RgbdSequence::open(&root.join("rgbd-kinect"), Some(k), 0.001).unwrap();
     assert_eq!(seq.len(), 5);
@@ -152,7 +144,9 @@ fn rgbd_kinect_depth_warp_is_consistent() {
 
 #[test]
 fn scannet_scene_loads_poses_without_depth() {
-    let Some(root) = data_dir() else { return };
+    let Some(root) = mesa_testkit::require_data_dir() else {
+        return;
+    };
     let scene = ScanNetScene::open(&root.join("scannet-scene0002")).unwrap();
     assert_eq!(scene.frame_ids().unwrap().len(), 16);
     assert!((scene.intrinsics.fx - 1161.745972).abs() < 1e-6);

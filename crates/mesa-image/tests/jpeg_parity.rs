@@ -5,29 +5,16 @@
 //! inside an MCU); with `MESA_DATA_DIR` set, real ScanNet JPEGs are checked too.
 //!
 //! The oracles run in the project's venv (`cargo xtask setup` installs pillow and
-//! opencv-python-headless there); without it the test says SKIPPED and checks nothing.
+//! opencv-python-headless there); without it the test says SKIPPED and checks nothing (and
+//! fails under `MESA_REQUIRE_ASSETS=1`).
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-fn project_root() -> PathBuf {
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
-}
-
-fn venv_python() -> Option<PathBuf> {
-    let p = project_root().join(".venv/bin/python");
-    if p.exists() {
-        Some(p)
-    } else {
-        eprintln!(
-            "SKIPPED: {} missing (run `cargo xtask setup`): no JPEG oracle",
-            p.display()
-        );
-        None
-    }
+/// The project venv's Python with the JPEG oracles (PIL, OpenCV), or None after a loud skip
+/// (a failure under `MESA_REQUIRE_ASSETS=1`).
+fn oracle_python() -> Option<PathBuf> {
+    mesa_testkit::require_python_modules(&["numpy", "PIL", "cv2"])
 }
 
 fn temp_dir(name: &str) -> PathBuf {
@@ -147,7 +134,7 @@ fn check_against_oracles(files: &[PathBuf]) {
 
 #[test]
 fn synthetic_jpegs_decode_like_pil_and_opencv() {
-    let Some(python) = venv_python() else {
+    let Some(python) = oracle_python() else {
         return;
     };
     let variants = [
@@ -202,14 +189,12 @@ fn synthetic_jpegs_decode_like_pil_and_opencv() {
 
 #[test]
 fn real_scannet_jpegs_decode_like_pil_and_opencv() {
-    let Some(data) = std::env::var_os("MESA_DATA_DIR") else {
-        eprintln!("SKIPPED: MESA_DATA_DIR unset: real JPEGs not checked");
+    let Some(dir) = mesa_testkit::require_data("scannet-wide") else {
         return;
     };
-    let Some(python) = venv_python() else {
+    let Some(python) = oracle_python() else {
         return;
     };
-    let dir = PathBuf::from(data).join("scannet-wide");
     let mut jpegs: Vec<PathBuf> = std::fs::read_dir(&dir)
         .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
         .filter_map(|e| e.ok().map(|e| e.path()))

@@ -66,12 +66,14 @@ fn tensor_of(image: &RgbImage) -> Tensor {
 
 fn bench(c: &mut Criterion) {
     mesa_lightglue::set_cpu_threads(threads());
-    if !mesa_aliked::resolve_weights_path(None).exists()
-        || !mesa_lightglue::resolve_aliked_weights_path(None).exists()
+    if mesa_testkit::require_weights(mesa_aliked::resolve_weights_path(None), "ALIKED weights")
+        .is_none()
+        || mesa_testkit::require_weights(
+            mesa_lightglue::resolve_aliked_weights_path(None),
+            "LightGlue-for-ALIKED weights",
+        )
+        .is_none()
     {
-        eprintln!(
-            "SKIPPED: ALIKED or LightGlue-for-ALIKED weights missing (run `cargo xtask setup`)"
-        );
         return;
     }
     let matcher = AlikedLightGlue::load(None, None, Device::Cpu).expect("weights");
@@ -118,8 +120,8 @@ fn summary(matcher: &AlikedLightGlue, cases: &[(String, RgbImage, RgbImage)]) {
         "rust ALIKED + LightGlue (mesa-aliked, mesa-lightglue, tch), {} threads, device cpu",
         tch::get_num_threads()
     );
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..");
-    let python = root.join(".venv/bin/python");
+    let root = mesa_testkit::project_root();
+    let python = mesa_testkit::python();
     for (label, a, b) in cases {
         let (med, min, n) = median_min(|| matcher.aliked().extract(a).expect("extract").len());
         println!("rust aliked extract {label}: median {med:.1} ms, min {min:.1} ms ({n} kpts)");

@@ -49,10 +49,8 @@ fn images() -> (String, RgbImage, RgbImage) {
 }
 
 fn inputs() -> Option<Inputs> {
-    if !mesa_xfeat::resolve_weights_path(None).exists() || !resolve_weights_path(None).exists() {
-        eprintln!("SKIPPED: XFeat or LighterGlue weights missing (run `cargo xtask setup`)");
-        return None;
-    }
+    mesa_testkit::require_weights(mesa_xfeat::resolve_weights_path(None), "XFeat weights")?;
+    mesa_testkit::require_weights(resolve_weights_path(None), "LighterGlue weights")?;
     let xfeat = XFeat::load(None, Device::Cpu).expect("xfeat");
     let (name, a, b) = images();
     let f0 = xfeat.detect_and_compute(&a, 4096).expect("features");

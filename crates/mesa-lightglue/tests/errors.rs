@@ -6,9 +6,7 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use mesa_core::Size;
-use mesa_lightglue::{
-    resolve_weights_path, LightGlueConfig, LightGlueError, LighterGlue, WEIGHTS_FILE,
-};
+use mesa_lightglue::{LightGlueConfig, LightGlueError, LighterGlue, WEIGHTS_FILE};
 use tch::{Device, Kind, Tensor};
 
 fn fixture() -> HashMap<String, Tensor> {
@@ -64,14 +62,9 @@ fn corrupt_weights_name_the_file_and_the_fix() {
 
 #[test]
 fn wrong_shape_and_missing_tensor_name_file_and_tensor() {
-    let path = resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: LighterGlue weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
+    let Some(path) = common::lighterglue_weights_or_skip() else {
         return;
-    }
+    };
     let tensors = Tensor::read_safetensors(&path).unwrap();
     // One tensor of the wrong shape.
     let bad: Vec<(String, Tensor)> = tensors

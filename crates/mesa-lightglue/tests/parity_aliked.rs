@@ -66,10 +66,7 @@ fn aliked_fixture_without_pruning_or_early_stopping() {
 /// matches.
 #[test]
 fn aliked_lightglue_end_to_end_reproduces_the_package() {
-    if !mesa_lightglue::resolve_aliked_weights_path(None).exists()
-        || !mesa_aliked::resolve_weights_path(None).exists()
-    {
-        eprintln!("SKIPPED: ALIKED or its LightGlue weights missing (run `cargo xtask setup`)");
+    if !common::aliked_and_lightglue_weights_or_skip() {
         return;
     }
     let matcher = AlikedLightGlue::load(None, None, tch::Device::Cpu).unwrap();

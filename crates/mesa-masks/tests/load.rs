@@ -487,11 +487,10 @@ fn corrupt_png_is_an_error() {
 
 #[test]
 fn scannet_label_maps() {
-    let Ok(dir) = std::env::var("MESA_DATA_DIR") else {
-        eprintln!("SKIPPED: MESA_DATA_DIR unset (scannet_label_maps)");
+    let Some(scene) = mesa_testkit::require_data("scannet-scene0002") else {
         return;
     };
-    let dir = Path::new(&dir).join("scannet-scene0002/label-filt");
+    let dir = scene.join("label-filt");
     let mut n = 0;
     for entry in std::fs::read_dir(&dir).unwrap() {
         let p = entry.unwrap().path();

@@ -2,41 +2,14 @@
 
 mod common;
 
-use std::path::PathBuf;
 use std::process::Command;
 
 use mesa_core::{Mask, PixelBox, Size};
 use mesa_masks::{load, LoadOptions, MaskFormat};
 
-fn project_root() -> PathBuf {
-    match std::env::var("MESA_PROJECT_ROOT") {
-        Ok(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
-}
-
-/// A Python with numpy: the project venv's first, then `python3` on PATH.
-fn python_with_numpy() -> Option<PathBuf> {
-    let venv = project_root().join(".venv/bin/python");
-    for py in [venv, PathBuf::from("python3")] {
-        let ok = Command::new(&py)
-            .args(["-c", "import numpy"])
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false);
-        if ok {
-            return Some(py);
-        }
-    }
-    None
-}
-
 #[test]
 fn converts_pickled_sam_npy_to_rle_json() {
-    let Some(py) = python_with_numpy() else {
-        eprintln!(
-            "SKIPPED: no Python with numpy (run `cargo xtask setup`); sam_npy_to_rle.py untested"
-        );
+    let Some(py) = mesa_testkit::require_python_modules(&["numpy"]) else {
         return;
     };
     let d = common::temp_dir("sam_npy_tool");
@@ -63,7 +36,7 @@ np.save(r"{}", np.array(out, dtype=object), allow_pickle=True)
     );
     let st = Command::new(&py).args(["-c", &script]).status().unwrap();
     assert!(st.success(), "making the pickled npy failed");
-    let tool = project_root().join("tools/sam_npy_to_rle.py");
+    let tool = mesa_testkit::project_root().join("tools/sam_npy_to_rle.py");
     let out = Command::new(&py)
         .arg(&tool)
         .arg(&npy)

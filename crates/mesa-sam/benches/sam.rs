@@ -28,8 +28,7 @@ fn scene(w: u32, h: u32) -> RgbImage {
 }
 
 fn bench(c: &mut Criterion) {
-    if !resolve_weights_path(None).exists() {
-        eprintln!("SKIPPED: MobileSAM weights missing (run `cargo xtask setup`)");
+    if mesa_testkit::require_weights(resolve_weights_path(None), "MobileSAM weights").is_none() {
         return;
     }
     mesa_sam::set_cpu_threads(2);

@@ -5,9 +5,7 @@ mod common;
 use std::path::PathBuf;
 
 use mesa_core::RgbImage;
-use mesa_sam::{
-    resolve_weights_path, AmgOptions, AutomaticMaskGenerator, MobileSam, Prompt, SamError,
-};
+use mesa_sam::{AmgOptions, AutomaticMaskGenerator, MobileSam, Prompt, SamError};
 use tch::{Device, Tensor};
 
 fn tmp(name: &str) -> PathBuf {
@@ -55,14 +53,9 @@ fn corrupt_weights_are_reported() {
 
 #[test]
 fn wrong_shapes_and_missing_tensors_name_the_tensor() {
-    let real = resolve_weights_path(None);
-    if !real.exists() {
-        eprintln!(
-            "SKIPPED: MobileSAM weights {} missing (run `cargo xtask setup`)",
-            real.display()
-        );
+    let Some(real) = common::sam_weights_or_skip() else {
         return;
-    }
+    };
     let tensors = Tensor::read_safetensors(&real).unwrap();
     let bad_name = "mask_decoder.iou_token.weight";
     let bad: Vec<(String, Tensor)> = tensors

@@ -18,25 +18,24 @@ fn load_rgb(path: &Path) -> RgbImage {
 
 #[test]
 fn live_python_parity() {
-    let root = common::project_root();
-    let python = root.join(".venv/bin/python");
-    let ready = root.join(".mesa/oracles.ready");
-    let oracle = root.join(".mesa/oracles/mobile_sam");
-    if !python.exists() || !ready.exists() || !oracle.exists() {
-        eprintln!(
-            "SKIPPED: the MobileSAM oracle is not set up ({} / {}; run `cargo xtask setup`)",
-            python.display(),
-            oracle.display()
-        );
-        return;
-    }
-    let Some(dir) = std::env::var_os("MESA_DATA_DIR") else {
-        eprintln!("SKIPPED: MESA_DATA_DIR is not set (live MobileSAM parity needs eth3d-pair)");
+    let Some(dir) = mesa_testkit::require_data("eth3d-pair") else {
         return;
     };
-    let img_path = PathBuf::from(dir).join("eth3d-pair/4119.965344.png");
-    if !img_path.exists() {
-        eprintln!("SKIPPED: {} missing", img_path.display());
+    let Some(img_path) = mesa_testkit::require_file(
+        dir.join("4119.965344.png"),
+        "eth3d-pair image 4119.965344.png",
+        "use the full eth3d-pair set",
+    ) else {
+        return;
+    };
+    let root = mesa_testkit::project_root();
+    let Some(python) = mesa_testkit::require_python_modules(&["numpy", "torch", "PIL"]) else {
+        return;
+    };
+    if mesa_testkit::require_weights(".mesa/oracles.ready", "oracle setup stamp").is_none()
+        || mesa_testkit::require_weights(".mesa/oracles/mobile_sam", "MobileSAM reference code")
+            .is_none()
+    {
         return;
     }
     let Some(sam) = common::sam_or_skip() else {

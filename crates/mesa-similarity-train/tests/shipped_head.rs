@@ -4,7 +4,6 @@
 // The backbone and model are shared within one thread only (tch tensors are not Sync).
 #![allow(clippy::arc_with_non_send_sync)]
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, ImageSide, RgbImage};
@@ -61,22 +60,18 @@ fn pair_refs(b0: BoxF, b1: BoxF, node: usize) -> (AreaImageRef, AreaImageRef) {
     )
 }
 
-fn repo_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
-}
-
 /// The shipped head on XFeat scores a drawn homography pair's true counterpart above a
 /// non-overlapping area, with calibrated scores in [0, 1].
 #[test]
 fn shipped_head_ranks_a_homography_pair_above_a_disjoint_one() {
-    let model_dir = repo_root().join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
-    let weights = repo_root().join("weights/xfeat.safetensors");
-    if !weights.exists() || !model_dir.join("head.safetensors").exists() {
-        eprintln!(
-            "SKIPPED: {} or {} missing (run `cargo xtask setup`)",
-            weights.display(),
-            model_dir.display()
-        );
+    let model_dir = mesa_testkit::project_root().join(mesa_core::DEFAULT_SIMILARITY_MODEL_DIR);
+    let Some(weights) = mesa_testkit::require_weights("weights/xfeat.safetensors", "XFeat weights")
+    else {
+        return;
+    };
+    if mesa_testkit::require_weights(model_dir.join("head.safetensors"), "similarity head")
+        .is_none()
+    {
         return;
     }
     let xfeat = mesa_similarity::xfeat::load(&weights, Device::Cpu).unwrap();

@@ -89,17 +89,20 @@ pub fn skip(what: &str, why: &str) {
 
 /// `found` when it is `Some`; otherwise the asset `what` is missing for reason `why` (which
 /// should say how to get it): a panic under `MESA_REQUIRE_ASSETS`, else a loud skip and `None`.
+#[track_caller]
 pub fn require<T>(found: Option<T>, what: &str, why: &str) -> Option<T> {
     require_with(found, what, why, &Policy::from_env())
 }
 
 /// The file or folder `path` (relative paths are taken from the project root) when it exists;
 /// otherwise the asset `what` is missing ([`require`]) and `how_to_get` says how to get it.
+#[track_caller]
 pub fn require_file(path: impl AsRef<Path>, what: &str, how_to_get: &str) -> Option<PathBuf> {
     require_file_with(path.as_ref(), what, how_to_get, &Policy::from_env())
 }
 
 /// [`require_file`] for something `cargo xtask setup` installs (weights, model folders).
+#[track_caller]
 pub fn require_weights(path: impl AsRef<Path>, what: &str) -> Option<PathBuf> {
     require_file(path, what, SETUP_HINT)
 }
@@ -116,6 +119,7 @@ pub fn require_data_dir() -> Option<PathBuf> {
 
 /// The data set `$MESA_DATA_DIR/<set>`: a loud skip when `$MESA_DATA_DIR` is unset (also under
 /// `MESA_REQUIRE_ASSETS`); when it is set but lacks the set, the set is missing ([`require`]).
+#[track_caller]
 pub fn require_data(set: &str) -> Option<PathBuf> {
     require_data_with(
         std::env::var_os(DATA_DIR_ENV).as_deref(),
@@ -135,6 +139,7 @@ pub fn python() -> PathBuf {
 
 /// [`python`] when it can import every module of `modules` (dotted names allowed); otherwise
 /// those modules are missing ([`require`]).
+#[track_caller]
 pub fn require_python_modules(modules: &[&str]) -> Option<PathBuf> {
     require_python_with(&python(), modules, &Policy::from_env())
 }
@@ -171,6 +176,7 @@ fn switch_is_on(value: Option<&OsStr>) -> bool {
     }
 }
 
+#[track_caller]
 fn require_with<T>(found: Option<T>, what: &str, why: &str, policy: &Policy) -> Option<T> {
     if found.is_some() {
         return found;
@@ -185,6 +191,7 @@ fn require_with<T>(found: Option<T>, what: &str, why: &str, policy: &Policy) -> 
     None
 }
 
+#[track_caller]
 fn require_file_with(
     path: &Path,
     what: &str,
@@ -217,6 +224,7 @@ fn data_dir_with(value: Option<&OsStr>, what: &str, log: &Option<PathBuf>) -> Op
     }
 }
 
+#[track_caller]
 fn require_data_with(value: Option<&OsStr>, set: &str, policy: &Policy) -> Option<PathBuf> {
     let what = format!("data set `{set}`");
     let dir = data_dir_with(value, &what, &policy.log)?;
@@ -228,6 +236,7 @@ fn require_data_with(value: Option<&OsStr>, set: &str, policy: &Policy) -> Optio
     )
 }
 
+#[track_caller]
 fn require_python_with(python: &Path, modules: &[&str], policy: &Policy) -> Option<PathBuf> {
     let why = match Command::new(python)
         .arg("-c")

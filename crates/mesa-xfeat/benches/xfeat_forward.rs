@@ -8,12 +8,8 @@ use tch::Device;
 
 fn bench(c: &mut Criterion) {
     mesa_xfeat::set_cpu_threads(2);
-    let path = mesa_xfeat::resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
+    let weights = mesa_xfeat::resolve_weights_path(None);
+    if mesa_testkit::require_weights(weights, "XFeat weights").is_none() {
         return;
     }
     for (label, mode) in [

@@ -4,7 +4,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use mesa_xfeat::{match_mnn_indices, resolve_weights_path, XFeat, XFeatError};
+use mesa_xfeat::{match_mnn_indices, XFeat, XFeatError};
 use proptest::prelude::*;
 use tch::{Device, Kind, Tensor};
 
@@ -53,14 +53,9 @@ fn corrupt_weights_name_the_file() {
 
 #[test]
 fn wrong_shape_and_missing_tensor_name_the_tensor() {
-    let src = resolve_weights_path(None);
-    if !src.exists() {
-        eprintln!(
-            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
-            src.display()
-        );
+    let Some(src) = common::xfeat_weights_or_skip() else {
         return;
-    }
+    };
     let mut tensors = common::read_tensors(&src);
     tensors.insert(
         "block3.1.layer.0.weight".into(),

@@ -3,7 +3,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use mesa_core::RgbImage;
 use mesa_xfeat::{match_mnn, DEFAULT_MIN_COSSIM, DEFAULT_TOP_K};
@@ -27,11 +27,9 @@ pub fn read_homography(path: &Path) -> [f64; 9] {
 
 #[test]
 fn boat_pair_matches_the_ground_truth() {
-    let Some(dir) = std::env::var_os("MESA_DATA_DIR") else {
-        eprintln!("SKIPPED: MESA_DATA_DIR unset");
+    let Some(dir) = mesa_testkit::require_data("oxford-boat") else {
         return;
     };
-    let dir = PathBuf::from(dir).join("oxford-boat");
     let Some(xfeat) = common::xfeat_or_skip() else {
         return;
     };

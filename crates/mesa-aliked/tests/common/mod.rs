@@ -9,26 +9,12 @@ use mesa_core::RgbImage;
 use tch::{Device, Tensor};
 
 /// Loads ALIKED (`aliked-n16`) from the default weights on the CPU (2 threads) with `config`,
-/// or prints SKIPPED and returns None when the weights have not been made yet.
+/// or None after a loud skip when the weights have not been made yet (`cargo xtask setup`; a
+/// failure under `MESA_REQUIRE_ASSETS=1`).
 pub fn aliked_or_skip(config: AlikedConfig) -> Option<Aliked> {
     mesa_aliked::set_cpu_threads(2);
-    let path = mesa_aliked::resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: ALIKED weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
-        return None;
-    }
+    mesa_testkit::require_weights(mesa_aliked::resolve_weights_path(None), "ALIKED weights")?;
     Some(Aliked::load_with(None, Device::Cpu, AlikedVariant::N16, config).expect("weights load"))
-}
-
-/// The repository root (compile-time `MESA_PROJECT_ROOT`, else two levels above the crate).
-pub fn project_root() -> PathBuf {
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
 }
 
 /// The committed fixture written by `tools/aliked_reference.py --fixture`.

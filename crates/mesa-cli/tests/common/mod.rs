@@ -23,27 +23,40 @@ pub fn dir(suite: &str, name: &str) -> PathBuf {
     d
 }
 
-/// Whether the XFeat weights are installed; says loudly when they are not (the caller skips).
+/// Whether the XFeat weights are installed; a loud skip when they are not (the caller returns),
+/// a failure under `MESA_REQUIRE_ASSETS=1`.
 #[cfg(feature = "torch")]
 pub fn weights_present() -> bool {
-    let p = mesa_xfeat::resolve_weights_path(None);
-    if !p.exists() {
-        eprintln!(
-            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
-            p.display()
-        );
-    }
-    p.exists()
+    mesa_testkit::require_weights(mesa_xfeat::resolve_weights_path(None), "XFeat weights").is_some()
 }
 
-/// Whether the LighterGlue weights are installed (prints a skip message when not).
+/// Whether the LighterGlue weights are installed ([`weights_present`] for them).
 #[cfg(feature = "torch")]
 pub fn lighterglue_weights_present() -> bool {
-    let p = mesa_lightglue::resolve_weights_path(None);
-    if !p.exists() {
-        eprintln!("SKIPPED: LighterGlue weights {} missing", p.display());
-    }
-    p.exists()
+    mesa_testkit::require_weights(
+        mesa_lightglue::resolve_weights_path(None),
+        "LighterGlue weights",
+    )
+    .is_some()
+}
+
+/// Whether the ALIKED weights are installed ([`weights_present`] for them).
+#[cfg(feature = "torch")]
+pub fn aliked_weights_present() -> bool {
+    mesa_testkit::require_weights(mesa_aliked::resolve_weights_path(None), "ALIKED weights")
+        .is_some()
+}
+
+/// Whether the ALIKED and the LightGlue-for-ALIKED weights are installed ([`weights_present`]
+/// for them).
+#[cfg(feature = "torch")]
+pub fn aliked_lightglue_weights_present() -> bool {
+    aliked_weights_present()
+        && mesa_testkit::require_weights(
+            mesa_lightglue::resolve_aliked_weights_path(None),
+            "LightGlue-for-ALIKED weights",
+        )
+        .is_some()
 }
 
 /// Renders synthetic pair 3 (small viewpoint change) with its exact masks into `d` as

@@ -7,27 +7,35 @@ use std::path::{Path, PathBuf};
 use mesa_lightglue::{resolve_weights_path, LightGlueConfig, LightGlueMatches, LighterGlue};
 use tch::{Device, Tensor};
 
-/// Loads LighterGlue from the default weights on the CPU (2 threads), or prints SKIPPED and
-/// returns None when the weights have not been made yet (`cargo xtask setup`).
+/// The default LighterGlue weights file, or None after a loud skip when it has not been made
+/// yet (`cargo xtask setup`; a failure under `MESA_REQUIRE_ASSETS=1`).
+pub fn lighterglue_weights_or_skip() -> Option<PathBuf> {
+    mesa_testkit::require_weights(resolve_weights_path(None), "LighterGlue weights")
+}
+
+/// Loads LighterGlue from the default weights on the CPU (2 threads), or None after a loud skip
+/// when the weights have not been made yet ([`lighterglue_weights_or_skip`]).
 pub fn lighterglue_or_skip(config: LightGlueConfig) -> Option<LighterGlue> {
     mesa_lightglue::set_cpu_threads(2);
-    let path = resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: LighterGlue weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
-        return None;
-    }
+    lighterglue_weights_or_skip()?;
     Some(LighterGlue::load_with(None, Device::Cpu, config).expect("weights load"))
 }
 
-/// The repository root (compile-time `MESA_PROJECT_ROOT`, else two levels above the crate).
-pub fn project_root() -> PathBuf {
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
+/// The default LightGlue-for-ALIKED weights file, or None after a loud skip when it has not
+/// been made yet (`cargo xtask setup`; a failure under `MESA_REQUIRE_ASSETS=1`).
+pub fn aliked_lightglue_weights_or_skip() -> Option<PathBuf> {
+    mesa_testkit::require_weights(
+        mesa_lightglue::resolve_aliked_weights_path(None),
+        "LightGlue-for-ALIKED weights",
+    )
+}
+
+/// Whether both weights files of ALIKED + LightGlue are installed (a loud skip, or a failure
+/// under `MESA_REQUIRE_ASSETS=1`, for the first one missing).
+pub fn aliked_and_lightglue_weights_or_skip() -> bool {
+    mesa_testkit::require_weights(mesa_aliked::resolve_weights_path(None), "ALIKED weights")
+        .is_some()
+        && aliked_lightglue_weights_or_skip().is_some()
 }
 
 /// Every tensor of a safetensors file by name.
@@ -128,17 +136,11 @@ pub fn size_of(t: &Tensor) -> mesa_core::Size {
 }
 
 /// Loads LightGlue for ALIKED from the default weights on the CPU (2 threads) with `config`,
-/// or prints SKIPPED and returns None when the weights have not been made yet.
+/// or None after a loud skip when the weights have not been made yet
+/// ([`aliked_lightglue_weights_or_skip`]).
 pub fn aliked_lightglue_or_skip(config: LightGlueConfig) -> Option<LighterGlue> {
     mesa_lightglue::set_cpu_threads(2);
-    let path = mesa_lightglue::resolve_aliked_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: LightGlue-for-ALIKED weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
-        return None;
-    }
+    let path = aliked_lightglue_weights_or_skip()?;
     Some(LighterGlue::load_file(&path, Device::Cpu, config).expect("weights load"))
 }
 

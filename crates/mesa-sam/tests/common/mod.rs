@@ -8,27 +8,18 @@ use mesa_core::RgbImage;
 use mesa_sam::{resolve_weights_path, MobileSam, PointLabel, Prompt};
 use tch::{Device, Kind, Tensor};
 
-/// Loads MobileSAM from the default weights, or prints SKIPPED and returns None when the
-/// weights have not been made yet (`cargo xtask setup`).
-pub fn sam_or_skip() -> Option<MobileSam> {
-    mesa_sam::set_cpu_threads(2);
-    let path = resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: MobileSAM weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
-        return None;
-    }
-    Some(MobileSam::load(None, Device::Cpu).expect("weights load"))
+/// The default MobileSAM weights file, or None after a loud skip when it has not been made yet
+/// (`cargo xtask setup`; a failure under `MESA_REQUIRE_ASSETS=1`).
+pub fn sam_weights_or_skip() -> Option<PathBuf> {
+    mesa_testkit::require_weights(resolve_weights_path(None), "MobileSAM weights")
 }
 
-/// The repository root (compile-time `MESA_PROJECT_ROOT`, else two levels above the crate).
-pub fn project_root() -> PathBuf {
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
+/// Loads MobileSAM from the default weights, or None after a loud skip when the weights have
+/// not been made yet ([`sam_weights_or_skip`]).
+pub fn sam_or_skip() -> Option<MobileSam> {
+    mesa_sam::set_cpu_threads(2);
+    sam_weights_or_skip()?;
+    Some(MobileSam::load(None, Device::Cpu).expect("weights load"))
 }
 
 /// Every tensor of a safetensors file by name.

@@ -7,27 +7,18 @@ use std::path::PathBuf;
 use mesa_xfeat::{resolve_weights_path, XFeat};
 use tch::{Device, Tensor};
 
-/// Loads XFeat from the default weights, or prints SKIPPED and returns None when the weights
-/// have not been made yet (`cargo xtask setup`).
-pub fn xfeat_or_skip() -> Option<XFeat> {
-    mesa_xfeat::set_cpu_threads(2);
-    let path = resolve_weights_path(None);
-    if !path.exists() {
-        eprintln!(
-            "SKIPPED: XFeat weights {} missing (run `cargo xtask setup`)",
-            path.display()
-        );
-        return None;
-    }
-    Some(XFeat::load(None, Device::Cpu).expect("weights load"))
+/// The default XFeat weights file, or None after a loud skip when it has not been made yet
+/// (`cargo xtask setup`; a failure under `MESA_REQUIRE_ASSETS=1`).
+pub fn xfeat_weights_or_skip() -> Option<PathBuf> {
+    mesa_testkit::require_weights(resolve_weights_path(None), "XFeat weights")
 }
 
-/// The repository root (compile-time `MESA_PROJECT_ROOT`, else two levels above the crate).
-pub fn project_root() -> PathBuf {
-    match option_env!("MESA_PROJECT_ROOT") {
-        Some(r) if !r.is_empty() => PathBuf::from(r),
-        _ => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../.."),
-    }
+/// Loads XFeat from the default weights, or None after a loud skip when the weights have not
+/// been made yet ([`xfeat_weights_or_skip`]).
+pub fn xfeat_or_skip() -> Option<XFeat> {
+    mesa_xfeat::set_cpu_threads(2);
+    xfeat_weights_or_skip()?;
+    Some(XFeat::load(None, Device::Cpu).expect("weights load"))
 }
 
 /// Every tensor of a safetensors file by name.
