@@ -43,7 +43,7 @@ fn live_python_parity_on_a_real_pair_at_two_sizes() {
     ) else {
         return;
     };
-    if common::aliked_lightglue_or_skip(mesa_lightglue::LightGlueConfig::lightglue()).is_none() {
+    if !common::aliked_and_lightglue_weights_or_skip() {
         return;
     }
     let matcher = AlikedLightGlue::load(None, None, Device::Cpu).unwrap();
