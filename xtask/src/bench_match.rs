@@ -18,6 +18,7 @@ use std::process::Command;
 use anyhow::{bail, Context, Result};
 use serde_json::Value;
 
+use crate::stats::median;
 use crate::{paths, setup};
 
 /// Arguments of `cargo xtask bench match`.
@@ -131,19 +132,6 @@ const STAGES: &[&str] = &[
     "total",
     "points",
 ];
-
-fn median(mut v: Vec<f64>) -> f64 {
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        (v[n / 2 - 1] + v[n / 2]) / 2.0
-    }
-}
 
 /// One benchmark pair: its description and its two images.
 struct BenchPair {

@@ -45,7 +45,7 @@ pub fn run(args: Args) -> Result<u8> {
         println!("faults: running setup first");
         setup::ensure(&setup::Args::default())?;
     }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
+    let cargo = paths::cargo();
     let mut report = Vec::new();
     for (package, target, what) in SUITES {
         let t = Instant::now();

@@ -33,10 +33,14 @@ pub fn weights_dir() -> PathBuf {
     root().join("weights")
 }
 
+/// The cargo that runs xtask (`$CARGO`), else `cargo` from the PATH.
+pub fn cargo() -> String {
+    std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string())
+}
+
 /// Builds the release `mesa` binary (`cargo build --release -p mesa-cli`) and returns its path.
 pub fn build_mesa(quiet: bool) -> anyhow::Result<PathBuf> {
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-    let mut cmd = std::process::Command::new(cargo);
+    let mut cmd = std::process::Command::new(cargo());
     cmd.args(["build", "--release", "-p", "mesa-cli"]);
     if quiet {
         cmd.arg("--quiet");

@@ -19,25 +19,31 @@ pub struct Args {
     pub trainer_args: Vec<String>,
 }
 
+/// `cargo run --release -p mesa-similarity-train --bin train_similarity --` in the workspace
+/// root: the trainer, its arguments to be added.
+pub fn trainer_command() -> Command {
+    let mut cmd = Command::new(paths::cargo());
+    cmd.args([
+        "run",
+        "--release",
+        "-p",
+        "mesa-similarity-train",
+        "--bin",
+        "train_similarity",
+        "--",
+    ])
+    .current_dir(paths::root());
+    cmd
+}
+
 /// Runs the trainer; returns its exit code.
 pub fn run(args: Args) -> Result<u8> {
     if !setup::is_complete() {
         println!("train-similarity: running setup first");
         setup::ensure(&setup::Args::default())?;
     }
-    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".to_string());
-    let status = Command::new(cargo)
-        .args([
-            "run",
-            "--release",
-            "-p",
-            "mesa-similarity-train",
-            "--bin",
-            "train_similarity",
-            "--",
-        ])
+    let status = trainer_command()
         .args(&args.trainer_args)
-        .current_dir(paths::root())
         .status()
         .context("cannot start cargo run")?;
     match status.code() {

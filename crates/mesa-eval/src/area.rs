@@ -340,6 +340,17 @@ mod tests {
         Homography::new(h, Size::new(400, 300), Size::new(400, 300)).unwrap()
     }
 
+    /// The homography `x' = s·x + tx`, `y' = s·y` (400×300 images).
+    fn scale_shift(s: f64, tx: f64) -> Homography {
+        hom(Mat3([[s, 0.0, tx], [0.0, s, 0.0], [0.0, 0.0, 1.0]]))
+    }
+
+    /// [`aor`] of the boxes `[x0, y0, x1, y1]` under `g`.
+    fn aor_of(g: &Homography, b0: [f32; 4], b1: [f32; 4]) -> AorResult {
+        let b = |[x0, y0, x1, y1]: [f32; 4]| BoxF::new(x0, y0, x1, y1);
+        aor(g, &b(b0), &b(b1))
+    }
+
     #[test]
     fn identity_gives_one() {
         let g = hom(Mat3::IDENTITY);
@@ -380,47 +391,49 @@ mod tests {
         assert_eq!(n, 5, "every box matches itself");
     }
 
+    /// Hand-computed cases under `x' = s·x + tx`: `(s, tx, box0, box1, [r01, r10, aor,
+    /// aor_ref])`.
     #[test]
-    fn translation_hand_computed() {
-        // H shifts by +10 px in x. box0 [0,40)x[0,40) → warped [10,50)x[0,40).
-        // box1 = [20,60)x[0,40): |warped0 ∩ box1| = 30·40 → r01 = 0.75.
-        // warp(box1) = [10,50)x[0,40); ∩ box0 = [10,40) → 30·40/1600 = 0.75.
-        let g = hom(Mat3([[1.0, 0.0, 10.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(
-            &g,
-            &BoxF::new(0.0, 0.0, 40.0, 40.0),
-            &BoxF::new(20.0, 0.0, 60.0, 40.0),
-        );
-        assert!(
-            (r.r01 - 0.75).abs() < 1e-6 && (r.r10 - 0.75).abs() < 1e-6,
-            "{r:?}"
-        );
-        assert!((r.aor - 0.75).abs() < 1e-6 && (r.aor_ref - 0.75).abs() < 1e-6);
-    }
-
-    #[test]
-    fn zoom_makes_aor_ref_exceed_one() {
-        // H scales by 2 (zoom in). box0 [10,30)² → warped [20,60)²; box1 = [20,60)²:
-        // r01 = 1 (ours), r01_ref = 1600/400 = 4; warp(box1) = [10,30)² = box0 → r10 = 1,
-        // r10_ref = 400/1600 = 0.25. AOR = 1, aor_ref = 2.125.
-        let g = hom(Mat3([[2.0, 0.0, 0.0], [0.0, 2.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(
-            &g,
-            &BoxF::new(10.0, 10.0, 30.0, 30.0),
-            &BoxF::new(20.0, 20.0, 60.0, 60.0),
-        );
-        assert!((r.aor - 1.0).abs() < 1e-6, "{r:?}");
-        assert!((r.aor_ref - 2.125).abs() < 1e-6, "{r:?}");
+    fn hand_computed_cases() {
+        let cases = [
+            // Shift by +10 px in x. box0 [0,40)x[0,40) → warped [10,50)x[0,40); box1 =
+            // [20,60)x[0,40): |warped0 ∩ box1| = 30·40 → r01 = 0.75; warp(box1) =
+            // [10,50)x[0,40), ∩ box0 = [10,40) → 30·40/1600 = 0.75.
+            (
+                1.0,
+                10.0,
+                [0.0, 0.0, 40.0, 40.0],
+                [20.0, 0.0, 60.0, 40.0],
+                [0.75; 4],
+            ),
+            // Zoom by 2: box0 [10,30)² → warped [20,60)² = box1: r01 = 1 (ours), r01_ref =
+            // 1600/400 = 4; warp(box1) = [10,30)² = box0 → r10 = 1, r10_ref = 400/1600 = 0.25.
+            // AOR = 1, aor_ref exceeds one: 2.125.
+            (
+                2.0,
+                0.0,
+                [10.0, 10.0, 30.0, 30.0],
+                [20.0, 20.0, 60.0, 60.0],
+                [1.0, 1.0, 1.0, 2.125],
+            ),
+        ];
+        for (s, tx, b0, b1, want) in cases {
+            let r = aor_of(&scale_shift(s, tx), b0, b1);
+            let got = [r.r01, r.r10, r.aor, r.aor_ref];
+            assert!(
+                got.iter().zip(want).all(|(g, w)| (g - w).abs() < 1e-6),
+                "s {s}, tx {tx}: {r:?}"
+            );
+        }
     }
 
     #[test]
     fn box_leaving_the_image_fails_or_shrinks() {
         // box0 near the right edge shifted out of image 1 by +390 px: all samples invalid → failed.
-        let g = hom(Mat3([[1.0, 0.0, 390.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]));
-        let r = aor(
-            &g,
-            &BoxF::new(100.0, 0.0, 140.0, 40.0),
-            &BoxF::new(0.0, 0.0, 40.0, 40.0),
+        let r = aor_of(
+            &scale_shift(1.0, 390.0),
+            [100.0, 0.0, 140.0, 40.0],
+            [0.0, 0.0, 40.0, 40.0],
         );
         assert!(r.failed && r.aor == 0.0);
     }
@@ -481,15 +494,14 @@ mod tests {
             x1 in 0f32..300.0, y1 in 0f32..200.0, w1 in 10f32..90.0, h1 in 10f32..90.0,
             tx in -30f64..30.0, s in 0.8f64..1.25,
         ) {
-            let h = Mat3([[s, 0.0, tx], [0.0, s, 0.0], [0.0, 0.0, 1.0]]);
-            let g = hom(h);
-            let b0 = BoxF::new(x0, y0, x0 + w0, y0 + h0);
-            let b1 = BoxF::new(x1, y1, x1 + w1, y1 + h1);
-            let r = aor(&g, &b0, &b1);
+            let g = scale_shift(s, tx);
+            let b0 = [x0, y0, x0 + w0, y0 + h0];
+            let b1 = [x1, y1, x1 + w1, y1 + h1];
+            let r = aor_of(&g, b0, b1);
             prop_assert!((0.0..=1.0 + 1e-6).contains(&r.aor));
             // swapping the images (inverse homography) swaps r01 and r10
-            let gi = hom(h.inverse().unwrap());
-            let q = aor(&gi, &b1, &b0);
+            let gi = hom(g.image0_from_image1);
+            let q = aor_of(&gi, b1, b0);
             prop_assert!(r.failed == q.failed);
             if !r.failed {
                 prop_assert!((r.r01 - q.r10).abs() < 1e-4 && (r.r10 - q.r01).abs() < 1e-4);

@@ -115,6 +115,16 @@ fn parse_floats(path: &Path, line_no: usize, text: &str) -> Result<Vec<f64>, Eva
         .collect()
 }
 
+/// The lines of a pair list that hold a pair, as `(1-based line number, whitespace-separated
+/// fields)`: blank lines and lines starting with `#` are skipped.
+fn pair_list_lines(text: &str) -> impl Iterator<Item = (usize, Vec<&str>)> {
+    text.lines().enumerate().filter_map(|(i, line)| {
+        let line = line.trim();
+        let data = !line.is_empty() && !line.starts_with('#');
+        data.then(|| (i + 1, line.split_whitespace().collect()))
+    })
+}
+
 /// Reads a file holding exactly `n` numbers (whitespace/newline separated, `#` comments).
 fn read_numbers(path: &Path, n: usize) -> Result<Vec<f64>, EvalError> {
     let text = read_text(path)?;
@@ -155,6 +165,45 @@ fn find_image(dir: &Path, stem: &str) -> Option<PathBuf> {
         .find(|p| p.is_file())
 }
 
+/// [`find_image`], or a layout error on `dir` saying `"<what> not found"`.
+fn require_image(dir: &Path, stem: &str, what: &str) -> Result<PathBuf, EvalError> {
+    find_image(dir, stem).ok_or_else(|| EvalError::Layout {
+        path: dir.to_path_buf(),
+        message: format!("{what} not found"),
+    })
+}
+
+/// `pairs`, or a layout error on `dir` saying `message` when there is none.
+fn non_empty(pairs: Vec<EvalPair>, dir: &Path, message: &str) -> Result<Vec<EvalPair>, EvalError> {
+    if pairs.is_empty() {
+        return Err(EvalError::Layout {
+            path: dir.to_path_buf(),
+            message: message.into(),
+        });
+    }
+    Ok(pairs)
+}
+
+/// A pair with a homography GT read from `homography_file` and no intrinsics or pose.
+fn homography_pair(
+    name: String,
+    image0: PathBuf,
+    image1: PathBuf,
+    homography_file: &Path,
+) -> Result<EvalPair, EvalError> {
+    Ok(EvalPair {
+        name,
+        image0,
+        image1,
+        k0: None,
+        k1: None,
+        cam1_from_cam0: None,
+        gt: GtSpec::Homography {
+            image1_from_image0_pixel_centre: read_matrix3(homography_file)?,
+        },
+    })
+}
+
 fn dir_name(dir: &Path) -> String {
     dir.file_name()
         .map(|s| s.to_string_lossy().into_owned())
@@ -191,34 +240,17 @@ pub fn load_oxford(dir: &Path) -> Result<Vec<EvalPair>, EvalError> {
         let n: u32 = digits
             .parse()
             .map_err(|_| EvalError::parse(&path, 0, "bad frame number in the name"))?;
-        let image0 = find_image(dir, "img1").ok_or_else(|| EvalError::Layout {
-            path: dir.to_path_buf(),
-            message: "img1.* not found".into(),
-        })?;
-        let image1 = find_image(dir, &format!("img{n}")).ok_or_else(|| EvalError::Layout {
-            path: dir.to_path_buf(),
-            message: format!("img{n}.* not found"),
-        })?;
-        pairs.push(EvalPair {
-            name: format!("{seq}_1_{n}"),
+        let image0 = require_image(dir, "img1", "img1.*")?;
+        let image1 = require_image(dir, &format!("img{n}"), &format!("img{n}.*"))?;
+        pairs.push(homography_pair(
+            format!("{seq}_1_{n}"),
             image0,
             image1,
-            k0: None,
-            k1: None,
-            cam1_from_cam0: None,
-            gt: GtSpec::Homography {
-                image1_from_image0_pixel_centre: read_matrix3(&path)?,
-            },
-        });
-    }
-    if pairs.is_empty() {
-        return Err(EvalError::Layout {
-            path: dir.to_path_buf(),
-            message: "no H1toN homography files".into(),
-        });
+            &path,
+        )?);
     }
     pairs.sort_by(|a, b| a.name.cmp(&b.name));
-    Ok(pairs)
+    non_empty(pairs, dir, "no H1toN homography files")
 }
 
 /// HPatches: a root with sequence folders `v_*` (viewpoint) and `i_*` (illumination), each with
@@ -231,39 +263,22 @@ pub fn load_hpatches(root: &Path) -> Result<Vec<EvalPair>, EvalError> {
         if !seq_dir.is_dir() || !(seq.starts_with("v_") || seq.starts_with("i_")) {
             continue;
         }
-        let image0 = find_image(&seq_dir, "1").ok_or_else(|| EvalError::Layout {
-            path: seq_dir.clone(),
-            message: "1.ppm not found".into(),
-        })?;
+        let image0 = require_image(&seq_dir, "1", "1.ppm")?;
         for k in 2..=6 {
             let h = seq_dir.join(format!("H_1_{k}"));
             if !h.is_file() {
                 continue;
             }
-            let image1 = find_image(&seq_dir, &k.to_string()).ok_or_else(|| EvalError::Layout {
-                path: seq_dir.clone(),
-                message: format!("{k}.ppm not found"),
-            })?;
-            pairs.push(EvalPair {
-                name: format!("{seq}_1_{k}"),
-                image0: image0.clone(),
+            let image1 = require_image(&seq_dir, &k.to_string(), &format!("{k}.ppm"))?;
+            pairs.push(homography_pair(
+                format!("{seq}_1_{k}"),
+                image0.clone(),
                 image1,
-                k0: None,
-                k1: None,
-                cam1_from_cam0: None,
-                gt: GtSpec::Homography {
-                    image1_from_image0_pixel_centre: read_matrix3(&h)?,
-                },
-            });
+                &h,
+            )?);
         }
     }
-    if pairs.is_empty() {
-        return Err(EvalError::Layout {
-            path: root.to_path_buf(),
-            message: "no HPatches sequences (v_*/i_* with H_1_k)".into(),
-        });
-    }
-    Ok(pairs)
+    non_empty(pairs, root, "no HPatches sequences (v_*/i_* with H_1_k)")
 }
 
 /// A homography set of either layout: an Oxford sequence folder, a folder of Oxford sequence
@@ -283,14 +298,11 @@ pub fn load_homography_set(root: &Path) -> Result<Vec<EvalPair>, EvalError> {
             }
         }
     }
-    if pairs.is_empty() {
-        return Err(EvalError::Layout {
-            path: root.to_path_buf(),
-            message: "neither an Oxford (imgN + H1toNp) nor an HPatches (v_*/i_* + H_1_k) set"
-                .into(),
-        });
-    }
-    Ok(pairs)
+    non_empty(
+        pairs,
+        root,
+        "neither an Oxford (imgN + H1toNp) nor an HPatches (v_*/i_* + H_1_k) set",
+    )
 }
 
 /// Parses a pose line `tx ty tz qx qy qz qw` (camera-to-world).
@@ -383,12 +395,7 @@ impl RgbdSequence {
         let (p_i, p_j) = (pose(i)?, pose(j)?);
         let color = self.dir.join("color");
         let depth = self.dir.join("depth");
-        let need = |d: &Path, n: usize| {
-            find_image(d, &n.to_string()).ok_or_else(|| EvalError::Layout {
-                path: d.to_path_buf(),
-                message: format!("frame {n} not found"),
-            })
-        };
+        let need = |d: &Path, n: usize| require_image(d, &n.to_string(), &format!("frame {n}"));
         Ok(EvalPair {
             name: format!("{}_{i}_{j}", dir_name(&self.dir)),
             image0: need(&color, i)?,
@@ -410,6 +417,22 @@ impl RgbdSequence {
             .map(|i| self.pair(i, i + step))
             .collect()
     }
+}
+
+/// Intrinsics of the `rgbd-kinect` set (colour and depth registered), OpenCV convention.
+pub const RGBD_KINECT_INTRINSICS: Intrinsics = Intrinsics::new(518.0, 519.0, 325.5, 253.5);
+
+/// Metres per depth unit of the `rgbd-kinect` set (millimetres).
+pub const RGBD_KINECT_METRES_PER_UNIT: f64 = 0.001;
+
+/// Opens the `rgbd-kinect` set folder: an [`RgbdSequence`] with [`RGBD_KINECT_INTRINSICS`] and
+/// millimetre depth.
+pub fn open_rgbd_kinect(dir: &Path) -> Result<RgbdSequence, EvalError> {
+    RgbdSequence::open(
+        dir,
+        Some(RGBD_KINECT_INTRINSICS),
+        RGBD_KINECT_METRES_PER_UNIT,
+    )
 }
 
 /// `<scene>/depth/<stem>.png` next to `<scene>/color/<stem>.jpg`, when it exists.
@@ -436,13 +459,7 @@ pub fn load_superglue_pairs(
     let _span = tracing::info_span!("load_superglue_pairs", file = %pairs_file.display()).entered();
     let text = read_text(pairs_file)?;
     let mut pairs = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let tok: Vec<&str> = line.split_whitespace().collect();
+    for (line_no, tok) in pair_list_lines(&text) {
         if tok.len() != 38 {
             return Err(EvalError::parse(
                 pairs_file,
@@ -531,15 +548,31 @@ impl ScanNetScene {
             &self.dir.join("pose").join(format!("{id}.txt")),
         )?))
     }
+    /// Every pair of frames `gap` frames apart (in [`ScanNetScene::frame_ids`] order), for
+    /// each of `gaps` in turn.
+    pub fn pairs_with_gaps(&self, gaps: &[usize]) -> Result<Vec<EvalPair>, EvalError> {
+        let ids = self.frame_ids()?;
+        let mut pairs = Vec::new();
+        for &gap in gaps {
+            for (k, &id0) in ids.iter().enumerate() {
+                if let Some(&id1) = ids.get(k + gap) {
+                    pairs.push(self.pair(id0, id1)?);
+                }
+            }
+        }
+        Ok(pairs)
+    }
+    /// The label map `label-filt/<stem>.png` of the scene's colour image `image` (a GT
+    /// segmentation), when it exists.
+    pub fn label_map(&self, image: &Path) -> Option<PathBuf> {
+        let stem = image.file_stem()?.to_string_lossy();
+        let p = self.dir.join("label-filt").join(format!("{stem}.png"));
+        p.is_file().then_some(p)
+    }
     /// The pair `id0 → id1`.
     pub fn pair(&self, id0: u32, id1: u32) -> Result<EvalPair, EvalError> {
         let color = self.dir.join("color");
-        let need = |id: u32| {
-            find_image(&color, &id.to_string()).ok_or_else(|| EvalError::Layout {
-                path: color.clone(),
-                message: format!("frame {id} not found"),
-            })
-        };
+        let need = |id: u32| require_image(&color, &id.to_string(), &format!("frame {id}"));
         let (image0, image1) = (need(id0)?, need(id1)?);
         let t = RigidTransform::relative_from_camera_to_world(
             &self.world_from_camera(id0)?,
@@ -577,13 +610,7 @@ pub fn load_scannet_pair_list(root: &Path, list: &Path) -> Result<Vec<EvalPair>,
     let text = read_text(list)?;
     let mut out = Vec::new();
     let mut scenes: std::collections::HashMap<String, ScanNetScene> = Default::default();
-    for (i, line) in text.lines().enumerate() {
-        let line_no = i + 1;
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        let tok: Vec<&str> = line.split_whitespace().collect();
+    for (line_no, tok) in pair_list_lines(&text) {
         let (scene, a, b) = match tok.as_slice() {
             [s, a, b] => (s.to_string(), *a, *b),
             [one] => {
@@ -620,6 +647,61 @@ pub fn load_scannet_pair_list(root: &Path, list: &Path) -> Result<Vec<EvalPair>,
     Ok(out)
 }
 
+/// A pair list of either layout: SuperGlue's `*_pairs_with_gt.txt`
+/// ([`load_superglue_pairs`], paths relative to `root`), else a ScanNet list of scene folders
+/// under `root` ([`load_scannet_pair_list`]). The error of a list that is neither names both
+/// failures.
+pub fn load_pair_list(list: &Path, root: &Path) -> Result<Vec<EvalPair>, EvalError> {
+    load_superglue_pairs(list, root).or_else(|superglue| {
+        load_scannet_pair_list(root, list)
+            .map_err(|scannet| EvalError::Invalid(format!("{superglue}: {scannet}")))
+    })
+}
+
+/// The evaluation sets under a data root, each in the folder of its name (docs/evaluation.md).
+pub const NAMED_SETS: [&str; 5] = [
+    "oxford-boat",
+    "oxford-graf",
+    "rgbd-kinect",
+    "scannet-scene0002",
+    "scannet-wide",
+];
+
+/// Frame gaps of the `scannet-scene0002` pairs ([`ScanNetScene::pairs_with_gaps`]).
+pub const SCANNET_SCENE_FRAME_GAPS: [usize; 3] = [5, 10, 15];
+
+/// Frame steps of the `rgbd-kinect` pairs ([`RgbdSequence::pairs_with_step`], in turn).
+pub const RGBD_KINECT_FRAME_STEPS: [usize; 2] = [1, 2];
+
+/// The pairs of the named set `name` ([`NAMED_SETS`]) in `root/<name>`: the Oxford
+/// sequences' homography pairs, `rgbd-kinect` frames [`RGBD_KINECT_FRAME_STEPS`] apart,
+/// `scannet-scene0002` frames [`SCANNET_SCENE_FRAME_GAPS`] apart, and `scannet-wide`'s SuperGlue
+/// list (`pairs_with_gt.txt` in its folder, or `pairs_file`).
+pub fn load_named_set(
+    name: &str,
+    root: &Path,
+    pairs_file: Option<&Path>,
+) -> Result<Vec<EvalPair>, EvalError> {
+    let dir = root.join(name);
+    match name {
+        "oxford-boat" | "oxford-graf" => load_oxford(&dir),
+        "rgbd-kinect" => {
+            let seq = open_rgbd_kinect(&dir)?;
+            let mut pairs = Vec::new();
+            for step in RGBD_KINECT_FRAME_STEPS {
+                pairs.extend(seq.pairs_with_step(step)?);
+            }
+            Ok(pairs)
+        }
+        "scannet-scene0002" => ScanNetScene::open(&dir)?.pairs_with_gaps(&SCANNET_SCENE_FRAME_GAPS),
+        "scannet-wide" => {
+            let list = pairs_file.map_or_else(|| dir.join("pairs_with_gt.txt"), Path::to_path_buf);
+            load_superglue_pairs(&list, &dir)
+        }
+        other => Err(EvalError::Invalid(format!("unknown set {other:?}"))),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -629,6 +711,113 @@ mod tests {
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
         d
+    }
+
+    /// A ScanNet scene folder `root/<name>` with frames `0..frames` (empty colour files, poses
+    /// moving along x) and label maps for `labelled` frames.
+    fn scannet_scene(root: &Path, name: &str, frames: u32, labelled: &[u32]) -> PathBuf {
+        let d = root.join(name);
+        for sub in ["color", "pose", "intrinsic", "label-filt"] {
+            std::fs::create_dir_all(d.join(sub)).unwrap();
+        }
+        let k = "500 0 320 0\n0 500 240 0\n0 0 1 0\n0 0 0 1\n";
+        std::fs::write(d.join("intrinsic/intrinsic_color.txt"), k).unwrap();
+        for id in 0..frames {
+            std::fs::write(d.join(format!("color/{id}.jpg")), b"").unwrap();
+            let pose = format!("1 0 0 {id}\n0 1 0 0\n0 0 1 0\n0 0 0 1\n");
+            std::fs::write(d.join(format!("pose/{id}.txt")), pose).unwrap();
+        }
+        for id in labelled {
+            std::fs::write(d.join(format!("label-filt/{id}.png")), b"").unwrap();
+        }
+        d
+    }
+
+    #[test]
+    fn scannet_scene_pairs_follow_the_gaps_and_find_label_maps() {
+        let root = tmpdir("scannet-scene");
+        let dir = scannet_scene(&root, "scene0002_00", 12, &[0, 5]);
+        let scene = ScanNetScene::open(&dir).unwrap();
+        let names: Vec<String> = scene
+            .pairs_with_gaps(&[5, 10, 15])
+            .unwrap()
+            .into_iter()
+            .map(|p| p.name)
+            .collect();
+        let want = [
+            "scene0002_00_0_5",
+            "scene0002_00_1_6",
+            "scene0002_00_2_7",
+            "scene0002_00_3_8",
+            "scene0002_00_4_9",
+            "scene0002_00_5_10",
+            "scene0002_00_6_11",
+            "scene0002_00_0_10",
+            "scene0002_00_1_11",
+        ];
+        assert_eq!(names, want);
+        let p = scene.pair(0, 5).unwrap();
+        assert_eq!(
+            scene.label_map(&p.image0),
+            Some(dir.join("label-filt/0.png"))
+        );
+        assert_eq!(
+            scene.label_map(&p.image1),
+            Some(dir.join("label-filt/5.png"))
+        );
+        assert_eq!(scene.label_map(&dir.join("color/1.jpg")), None);
+        // The named set: the same pairs with the evaluation's gaps.
+        std::fs::rename(&dir, root.join("scannet-scene0002")).unwrap();
+        let named = load_named_set("scannet-scene0002", &root, None).unwrap();
+        assert_eq!(named.len(), want.len());
+        assert_eq!(named[0].name, "scannet-scene0002_0_5");
+        let e = load_named_set("no-such-set", &root, None)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("unknown set \"no-such-set\""), "{e}");
+    }
+
+    #[test]
+    fn pair_lists_fall_back_to_scannet_and_name_both_failures() {
+        let root = tmpdir("pair-list");
+        scannet_scene(&root, "scene0707_00", 3, &[]);
+        let list = root.join("pairs.txt");
+        std::fs::write(&list, "scene0707_00 0 2\nscene0707_00_1_2\n").unwrap();
+        let p = load_pair_list(&list, &root).unwrap();
+        let names: Vec<&str> = p.iter().map(|p| p.name.as_str()).collect();
+        assert_eq!(names, ["scene0707_00_0_2", "scene0707_00_1_2"]);
+        std::fs::write(&list, "a b c d\n").unwrap();
+        let e = load_pair_list(&list, &root).unwrap_err().to_string();
+        assert!(
+            e.contains("38 fields") && e.contains("scene_id0_id1"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn oxford_pairs_read_their_homographies_and_name_missing_images() {
+        let d = tmpdir("oxford").join("boat");
+        std::fs::create_dir_all(&d).unwrap();
+        for f in ["img1.png", "img2.ppm"] {
+            std::fs::write(d.join(f), b"").unwrap();
+        }
+        std::fs::write(d.join("H1to2p"), "1 0 5\n0 1 0\n0 0 1\n").unwrap();
+        let p = load_oxford(&d).unwrap();
+        assert_eq!(p.len(), 1);
+        assert_eq!(
+            (p[0].name.as_str(), &p[0].image1),
+            ("boat_1_2", &d.join("img2.ppm"))
+        );
+        let GtSpec::Homography {
+            image1_from_image0_pixel_centre: h,
+        } = &p[0].gt
+        else {
+            panic!("homography GT expected: {:?}", p[0].gt)
+        };
+        assert_eq!(h.0[0][2], 5.0);
+        std::fs::write(d.join("H1to3p"), "1 0 0\n0 1 0\n0 0 1\n").unwrap();
+        let e = load_oxford(&d).unwrap_err().to_string();
+        assert!(e.contains("img3.* not found"), "{e}");
     }
 
     #[test]

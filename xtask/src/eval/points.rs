@@ -11,11 +11,16 @@ use std::time::Instant;
 use anyhow::{Context, Result};
 use mesa_core::Correspondence;
 use mesa_eval::auc::PoseAuc;
+use mesa_eval::datasets::EvalPair;
 use mesa_eval::gt::GtGeometry;
 use mesa_eval::mma::{mma, MMA_THRESHOLDS_PX};
 use mesa_eval::pose::{estimate_relative_pose, pose_error, PoseConfig, PoseError};
 use mesa_geometry::{Intrinsics, RigidTransform};
 use serde_json::{json, Value};
+
+use super::batch::{line_of, pair_output_path, Run};
+use super::EvalItem;
+use crate::stats::mean;
 
 /// GT relative pose of a pair, with both cameras' intrinsics (OpenCV pixel-centre convention).
 #[derive(Debug, Clone)]
@@ -26,6 +31,17 @@ pub struct PoseGt {
     pub k1: Intrinsics,
     /// T_1←0.
     pub cam1_from_cam0: RigidTransform,
+}
+
+impl PoseGt {
+    /// The pose GT of a loaded pair, when it has both intrinsics and the pose.
+    pub fn of_pair(pair: &EvalPair) -> Option<Self> {
+        Some(Self {
+            k0: pair.k0?,
+            k1: pair.k1?,
+            cam1_from_cam0: pair.cam1_from_cam0?,
+        })
+    }
 }
 
 /// Point metrics of one pair.
@@ -91,28 +107,49 @@ pub fn point_metrics(
     }
 }
 
-/// A pair for [`run_plain`]: name, images, dense GT, pose GT.
-pub type PlainPair<'a> = (
-    String,
-    &'a Path,
-    &'a Path,
-    Option<&'a dyn GtGeometry>,
-    Option<&'a PoseGt>,
-);
+/// The plain full-image point matchers of the point half: `(table name, mesa points
+/// --matcher)`.
+const PLAIN_MATCHERS: [(&str, &str); 3] = [
+    ("XFeat MNN (full image)", "mnn"),
+    ("XFeat+LighterGlue (full image)", "lighterglue"),
+    ("ALIKED+LightGlue (full image)", "aliked-lightglue"),
+];
+
+/// The point half of a set: every [`PLAIN_MATCHERS`] run on `items` (outputs under `out`)
+/// against the points of MESA's `runs`, as the side-by-side table and its JSON.
+pub(super) fn compare(
+    mesa: &Path,
+    items: &[EvalItem],
+    out: &Path,
+    runs: &[&Run],
+) -> Result<(String, Value)> {
+    let mut methods = Vec::new();
+    for (name, matcher) in PLAIN_MATCHERS {
+        methods.push((name.to_string(), run_plain(mesa, items, out, matcher)?));
+    }
+    for r in runs {
+        methods.push((
+            format!("MESA+{} ({})", r.matcher, r.similarity),
+            r.points.clone(),
+        ));
+    }
+    Ok(table(&methods))
+}
 
 /// Runs `mesa points --matcher MATCHER` on every pair (each matcher's defaults) and
 /// scores it.
-pub fn run_plain(
-    mesa: &Path,
-    pairs: &[PlainPair<'_>],
-    out: &Path,
-    matcher: &str,
-) -> Result<Vec<PointPair>> {
+fn run_plain(mesa: &Path, items: &[EvalItem], out: &Path, matcher: &str) -> Result<Vec<PointPair>> {
     let dir = out.join(format!("plain-{matcher}"));
     std::fs::create_dir_all(&dir)?;
     let mut results = Vec::new();
-    for (i, (name, image0, image1, gt, pose)) in pairs.iter().enumerate() {
-        let path = dir.join(format!("pair_{:05}.json", i + 1));
+    for (i, item) in items.iter().enumerate() {
+        let EvalItem {
+            name,
+            image0,
+            image1,
+            ..
+        } = item;
+        let path = pair_output_path(&dir, line_of(i));
         let t = Instant::now();
         let status = Command::new(mesa)
             .arg("points")
@@ -136,18 +173,15 @@ pub fn run_plain(
         let ms = v["stats"]["timings_ms"]["total"]
             .as_f64()
             .unwrap_or(wall_ms);
-        results.push(point_metrics(name, &c, *gt, *pose, ms));
+        results.push(point_metrics(
+            name,
+            &c,
+            item.gt.as_deref(),
+            item.pose.as_ref(),
+            ms,
+        ));
     }
     Ok(results)
-}
-
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (s, n) = v.fold((0.0, 0usize), |(s, n), x| (s + x, n + 1));
-    if n == 0 {
-        f64::NAN
-    } else {
-        s / n as f64
-    }
 }
 
 /// Summary of one method's point results.
@@ -168,7 +202,7 @@ pub fn summarise(rows: &[PointPair]) -> Value {
 }
 
 /// The side-by-side text table of `(method, rows)`.
-pub fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
+fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
     let mut s = String::new();
     let _ = writeln!(
         s,
@@ -216,22 +250,14 @@ pub fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
 mod tests {
     use super::*;
     use mesa_core::Size;
+    use mesa_eval::gt::Homography;
+    use mesa_geometry::Mat3;
 
-    /// Image 1 = image 0 shifted by (+10, 0).
-    struct Shift;
-    impl GtGeometry for Shift {
-        fn size0(&self) -> Size {
-            Size::new(100, 100)
-        }
-        fn size1(&self) -> Size {
-            Size::new(100, 100)
-        }
-        fn warp_0to1(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-            (x + 10.0 < 100.0).then_some((x + 10.0, y))
-        }
-        fn warp_1to0(&self, x: f64, y: f64) -> Option<(f64, f64)> {
-            (x >= 10.0).then_some((x - 10.0, y))
-        }
+    /// Image 1 = image 0 shifted by (+10, 0), both 100×100.
+    fn shift() -> Homography {
+        let size = Size::new(100, 100);
+        let h = Mat3([[1.0, 0.0, 10.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]);
+        Homography::new(h, size, size).unwrap()
     }
 
     #[test]
@@ -244,7 +270,7 @@ mod tests {
         ]);
         let c = parse_correspondences(&v);
         assert_eq!(c.len(), 3);
-        let p = point_metrics("t", &c, Some(&Shift), None, 1.0);
+        let p = point_metrics("t", &c, Some(&shift()), None, 1.0);
         assert_eq!(p.matches, 3);
         // Two valid warps (the third leaves the image): errors 0 px and 2 px.
         assert_eq!(p.mma, Some([0.5, 1.0, 1.0]));
