@@ -66,6 +66,23 @@ pub struct Mask {
     pixel_count: u64,
 }
 
+/// The half-open bounds `(x0, y0, x1, y1)` of the set entries of a row-major grid `width`
+/// wide; `None` when none is set.
+fn set_bits_bounds(bits: &[bool], width: usize) -> Option<(usize, usize, usize, usize)> {
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
+    for (y, row) in bits.chunks_exact(width.max(1)).enumerate() {
+        if let Some(first) = row.iter().position(|&b| b) {
+            // `rposition` exists when `position` found one.
+            let last = row.iter().rposition(|&b| b).unwrap_or(first);
+            x0 = x0.min(first);
+            x1 = x1.max(last + 1);
+            y0 = y0.min(y);
+            y1 = y + 1;
+        }
+    }
+    (x0 != usize::MAX).then_some((x0, y0, x1, y1))
+}
+
 impl Mask {
     /// An empty mask over `frame`.
     pub fn empty(frame: Size) -> Self {
@@ -87,20 +104,9 @@ impl Mask {
             });
         }
         let w = frame.width as usize;
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
-        for (y, row) in full.chunks_exact(w.max(1)).enumerate() {
-            if let Some(first) = row.iter().position(|&b| b) {
-                // `rposition` exists when `position` found one.
-                let last = row.iter().rposition(|&b| b).unwrap_or(first);
-                x0 = x0.min(first);
-                x1 = x1.max(last + 1);
-                y0 = y0.min(y);
-                y1 = y + 1;
-            }
-        }
-        if x0 == usize::MAX {
+        let Some((x0, y0, x1, y1)) = set_bits_bounds(full, w) else {
             return Ok(Self::empty(frame));
-        }
+        };
         let bbox = PixelBox {
             x0: x0 as u32,
             y0: y0 as u32,
@@ -174,16 +180,9 @@ impl Mask {
             return Self::empty(self.frame);
         }
         let bw = self.bbox.width() as usize;
-        let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
-        for (y, row) in self.bits.chunks_exact(bw).enumerate() {
-            if let Some(first) = row.iter().position(|&b| b) {
-                let last = row.iter().rposition(|&b| b).unwrap_or(first);
-                x0 = x0.min(first);
-                x1 = x1.max(last + 1);
-                y0 = y0.min(y);
-                y1 = y + 1;
-            }
-        }
+        let Some((x0, y0, x1, y1)) = set_bits_bounds(&self.bits, bw) else {
+            return Self::empty(self.frame);
+        };
         if x0 == 0 && y0 == 0 && x1 == bw && y1 == self.bbox.height() as usize {
             return self;
         }

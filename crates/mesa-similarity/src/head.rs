@@ -423,97 +423,38 @@ mod tests {
     #[test]
     fn head_config_validation_names_the_field() {
         HeadConfig::default().validate().unwrap();
+        let with = |change: &dyn Fn(&mut HeadConfig)| {
+            let mut c = HeadConfig::default();
+            change(&mut c);
+            c
+        };
         let cases = [
+            (with(&|c| c.n_heads = 0), "head.n_heads"),
+            (with(&|c| c.n_heads = 5), "head.n_heads"),
+            (with(&|c| c.n_heads = -1), "head.n_heads"),
+            (with(&|c| c.d_model = 31), "head.n_heads"),
+            (with(&|c| c.d_model = 0), "head.d_model"),
             (
-                HeadConfig {
-                    n_heads: 0,
-                    ..Default::default()
-                },
-                "head.n_heads",
-            ),
-            (
-                HeadConfig {
-                    n_heads: 5,
-                    ..Default::default()
-                },
-                "head.n_heads",
-            ),
-            (
-                HeadConfig {
-                    n_heads: -1,
-                    ..Default::default()
-                },
-                "head.n_heads",
-            ),
-            (
-                HeadConfig {
-                    d_model: 31,
-                    ..Default::default()
-                },
-                "head.n_heads",
-            ),
-            (
-                HeadConfig {
-                    d_model: 0,
-                    ..Default::default()
-                },
+                with(&|c| {
+                    c.d_model = 1;
+                    c.n_heads = 1;
+                }),
                 "head.d_model",
             ),
+            (with(&|c| c.d_model = 1 << 20), "head.d_model"),
+            (with(&|c| c.descriptor_dim = 0), "head.descriptor_dim"),
+            (with(&|c| c.n_layers = -1), "head.n_layers"),
+            (with(&|c| c.n_layers = 1000), "head.n_layers"),
             (
-                HeadConfig {
-                    d_model: 1,
-                    n_heads: 1,
-                    ..Default::default()
-                },
-                "head.d_model",
-            ),
-            (
-                HeadConfig {
-                    d_model: 1 << 20,
-                    ..Default::default()
-                },
-                "head.d_model",
-            ),
-            (
-                HeadConfig {
-                    descriptor_dim: 0,
-                    ..Default::default()
-                },
-                "head.descriptor_dim",
-            ),
-            (
-                HeadConfig {
-                    n_layers: -1,
-                    ..Default::default()
-                },
-                "head.n_layers",
-            ),
-            (
-                HeadConfig {
-                    n_layers: 1000,
-                    ..Default::default()
-                },
-                "head.n_layers",
-            ),
-            (
-                HeadConfig {
-                    evidence_temperature: 0.0,
-                    ..Default::default()
-                },
+                with(&|c| c.evidence_temperature = 0.0),
                 "head.evidence_temperature",
             ),
             (
-                HeadConfig {
-                    evidence_temperature: f64::NAN,
-                    ..Default::default()
-                },
+                with(&|c| c.evidence_temperature = f64::NAN),
                 "head.evidence_temperature",
             ),
             (
-                HeadConfig {
-                    evidence_temperature: -0.1,
-                    ..Default::default()
-                },
+                with(&|c| c.evidence_temperature = -0.1),
                 "head.evidence_temperature",
             ),
         ];

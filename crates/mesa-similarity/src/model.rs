@@ -462,15 +462,17 @@ mod tests {
     #[test]
     fn the_shipped_cards_are_valid() {
         let models = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models");
-        let Ok(entries) = std::fs::read_dir(&models) else {
-            eprintln!("SKIPPED: no {}", models.display());
-            return;
-        };
+        // The cards are part of the repository: their absence is a failure, not a skip.
+        let entries =
+            std::fs::read_dir(&models).unwrap_or_else(|e| panic!("{}: {e}", models.display()));
+        let mut cards = 0;
         for e in entries.flatten() {
             if e.path().join(CARD_FILE).is_file() {
                 ModelCard::load(&e.path()).unwrap();
+                cards += 1;
             }
         }
+        assert!(cards >= 1, "no model card under {}", models.display());
     }
 
     /// A misspelt or unknown key, at the top of the card, is refused naming it.
