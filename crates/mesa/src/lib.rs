@@ -26,6 +26,8 @@ use serde::{Deserialize, Serialize};
 pub mod defaults;
 pub mod match_file;
 #[cfg(feature = "models")]
+mod matchers;
+#[cfg(feature = "models")]
 pub mod pipeline;
 
 pub use match_file::{

@@ -22,9 +22,7 @@ use std::rc::Rc;
 use std::sync::Arc;
 use std::time::Instant;
 
-use mesa_core::{
-    AreaSimilarity, CoreError, Correspondence, Masks, PointMatcher, RgbImage, Segment, Size,
-};
+use mesa_core::{AreaSimilarity, CoreError, Masks, PointMatcher, RgbImage, Segment, Size};
 use mesa_similarity::backends::calibration_key;
 use mesa_similarity::{
     CoverageConfig, CoverageSimilarity, DenseBackbone, DescriptorSimilarity, FeatureMode,
@@ -33,6 +31,7 @@ use mesa_similarity::{
 };
 use tch::Device;
 
+use crate::matchers::{SharedKind, SharedMatchers};
 use crate::{
     A2pm, A2pmConfig, AreaMatcher, AreaMatcherConfig, DirectionRule, MesaError, PairAreaMatches,
     PointMatches, SimilarityFactory,
@@ -488,6 +487,7 @@ impl Pipeline {
         let device = options.device.device()?;
         let mode = options.features.unwrap_or(crate::defaults::FEATURE_MODE);
         let memo = Rc::new(PairMemo::default());
+        let matchers = SharedMatchers::new(device, frame);
         let backends = Backends {
             model_dir: &model_dir,
             user_supplied,
@@ -497,6 +497,7 @@ impl Pipeline {
             frame,
             options: &options,
             memo: Rc::clone(&memo),
+            matchers: &matchers,
         };
         let (factory, fallback) = if kind == SimilarityKind::Auto {
             // One learned backend (backbone + head loaded once, one similarity per pair) for
@@ -518,7 +519,19 @@ impl Pipeline {
         };
         let matcher = AreaMatcher::new(config, factory)?;
         let points = match &options.points {
-            Some(p) => Some((RefCell::new(p.matcher.load(p.top_k, device)?), p.clone())),
+            Some(p) => {
+                // The evidence pass's networks serve A2PM too when it is the same matcher.
+                let matcher = match p.matcher {
+                    PointMatcherKind::XFeatLighterGlue => {
+                        matchers.point_matcher(SharedKind::XFeatLighterGlue, p.top_k)?
+                    }
+                    PointMatcherKind::AlikedLightGlue => {
+                        matchers.point_matcher(SharedKind::AlikedLightGlue, p.top_k)?
+                    }
+                    _ => p.matcher.load(p.top_k, device)?,
+                };
+                Some((RefCell::new(matcher), p.clone()))
+            }
             None => None,
         };
         Ok(Self {
@@ -773,6 +786,8 @@ struct Backends<'a> {
     options: &'a PipelineOptions,
     /// The pipeline's per-pair memo (one learned similarity and one evidence pass per pair).
     memo: Rc<PairMemo>,
+    /// One loaded point matcher per kind.
+    matchers: &'a SharedMatchers,
 }
 
 impl Backends<'_> {
@@ -917,25 +932,13 @@ impl Backends<'_> {
     /// evidence (options `evidence.*`: matcher, top-k, weighting).
     fn lighterglue_evidence(&self) -> Result<EvidenceFn, MesaError> {
         let evidence = self.options.evidence;
-        let matcher: MatchImagesFn = match evidence.matcher {
-            EvidenceMatcher::XfeatLighterglue => {
-                let mut m = mesa_lightglue::XFeatLighterGlue::load(None, None, self.device)?;
-                m.top_k = evidence.top_k as usize;
-                m.warm_up(self.frame)?;
-                Box::new(move |a: &RgbImage, b: &RgbImage| {
-                    m.match_images(a, b)
-                        .map_err(|e| CoreError::backend("lighterglue", e))
-                })
-            }
-            EvidenceMatcher::AlikedLightglue => {
-                let m = mesa_lightglue::AlikedLightGlue::load(None, None, self.device)?;
-                m.warm_up(self.frame)?;
-                Box::new(move |a: &RgbImage, b: &RgbImage| {
-                    m.match_images(a, b)
-                        .map_err(|e| CoreError::backend("aliked-lightglue", e))
-                })
-            }
+        let kind = match evidence.matcher {
+            EvidenceMatcher::XfeatLighterglue => SharedKind::XFeatLighterGlue,
+            EvidenceMatcher::AlikedLightglue => SharedKind::AlikedLightGlue,
         };
+        let matcher = self
+            .matchers
+            .evidence_matcher(kind, evidence.top_k as usize)?;
         let memo = Rc::clone(&self.memo);
         Ok(Box::new(move |i0: &RgbImage, i1: &RgbImage| {
             memo.evidence(|| {
@@ -950,9 +953,6 @@ impl Backends<'_> {
         }))
     }
 }
-
-/// A loaded point matcher on two images.
-type MatchImagesFn = Box<dyn Fn(&RgbImage, &RgbImage) -> Result<Vec<Correspondence>, CoreError>>;
 
 /// One pair's point-match evidence from its two graph-frame images.
 type EvidenceFn = Box<dyn Fn(&RgbImage, &RgbImage) -> Result<PointMatchEvidence, CoreError>>;
