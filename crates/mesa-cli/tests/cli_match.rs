@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 mod common;
+mod synth_gt;
 use common::{
     lighterglue_weights_present, mesa, synthetic_pair, synthetic_pair_with, weights_present,
 };
@@ -156,7 +157,7 @@ fn lighterglue_and_combined_similarities_find_areas() {
 /// The default backend is `auto` (the shipped card's `best_backend`): on a pair where `learned`
 /// finds matches it returns exactly them (`auto:learned`); on a wide pair where `learned` finds
 /// none its second attempt (LighterGlue evidence, `consistent`, larger sources) answers
-/// (`auto:combined`).
+/// (`auto:combined`) with area matches that the rendered pair's exact depth and pose confirm.
 #[test]
 fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
     if !weights_present() || !lighterglue_weights_present() {
@@ -177,8 +178,8 @@ fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
     assert_eq!(boxes(&default, false), boxes(&learned, false));
 
     // Wide pairs: the first seeds where `learned` finds nothing must be answered by the second
-    // attempt.
-    let mut answered = 0;
+    // attempt, and rightly: the AOR of each of its matches against the ground truth.
+    let mut second_attempt_aors = Vec::new();
     for seed in 0..3 {
         let w = d.join(format!("wide{seed}"));
         let [v0, v1, m0, m1] = synthetic_pair_with(&w, seed, mesa_synth::Viewpoint::Wide);
@@ -192,7 +193,17 @@ fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
         let default = match_json(&w, "default", (&v0, &v1), (&m0, &m1), &[]);
         if learned["matches"].as_array().unwrap().is_empty() {
             assert_eq!(default["similarity"], "auto:combined", "seed {seed}");
-            answered += usize::from(!default["matches"].as_array().unwrap().is_empty());
+            let file: mesa::MatchFile = serde_json::from_value(default).unwrap();
+            let gt = synth_gt::depth_pose(seed, mesa_synth::Viewpoint::Wide);
+            for (m, r) in file
+                .matches
+                .iter()
+                .zip(synth_gt::pair_metrics(&gt, &file).aors)
+            {
+                let chance = synth_gt::chance_aor(&gt, &m.box0, &m.box1);
+                eprintln!("wide seed {seed}: AOR {:.2}, by chance {chance:.2}", r.aor);
+                second_attempt_aors.push((r.aor, chance));
+            }
         } else {
             assert_eq!(default["similarity"], "auto:learned", "seed {seed}");
             assert_eq!(
@@ -202,9 +213,17 @@ fn default_auto_keeps_learned_matches_and_answers_wide_pairs() {
             );
         }
     }
+    // Measured (CPU): 7 matches on the 3 pairs, AOR 0.40–0.69, mean 0.55; the same boxes put
+    // anywhere give 0.45 on average (these areas are large and the views 30–106° apart), so the
+    // matches beat chance by 0.10 on average, and only 2 of 7 reach AOR 0.6. The bounds hold
+    // that weak lead, not more.
+    let n = second_attempt_aors.len() as f64;
+    assert!(n > 0.0, "no wide pair answered by auto's second attempt");
+    let mean_aor = second_attempt_aors.iter().map(|a| a.0).sum::<f64>() / n;
+    let lead = second_attempt_aors.iter().map(|a| a.0 - a.1).sum::<f64>() / n;
     assert!(
-        answered > 0,
-        "no wide pair answered by auto's second attempt"
+        mean_aor >= 0.45 && lead >= 0.03,
+        "mean AOR {mean_aor:.3}, {lead:.3} above chance: (AOR, chance) {second_attempt_aors:.2?}"
     );
 }
 

@@ -210,7 +210,18 @@ fn oracle_similarity_bounds_the_matcher_on_wide_scenes() {
             "{figures:?}"
         );
     }
-    assert!(f(1, "Both").0 < 1.0, "{figures:?}");
+    // The paper's settings (level 1, `both`) and level 1 with `consistent`, against the
+    // ground truth: lower bounds only, below the measured figures (level 1 `both`: 0.45 matches
+    // per pair, AMP@0.6 0.89, i.e. 8 of 9; `consistent`: 1.70 per pair, AMP@0.6 0.76) by about
+    // a third of the matches and two wrong ones of nine.
+    assert!(
+        f(1, "Both").0 >= 0.3 && f(1, "Both").2 >= 0.75,
+        "{figures:?}"
+    );
+    assert!(
+        f(1, "Consistent").0 >= 1.2 && f(1, "Consistent").2 >= 0.65,
+        "{figures:?}"
+    );
     assert!(
         f(3, "Consistent").0 >= 2.0 && f(3, "Consistent").2 >= 0.9,
         "{figures:?}"
