@@ -105,7 +105,7 @@ fn ablation_switches_change_behaviour_in_the_expected_direction() {
     assert_eq!(stat(&dense, "pruned"), 0);
     assert!(stat(&dense, "similarity_calls") > stat(&paper, "similarity_calls"));
     // The union of both directions keeps at least the intersection's matches.
-    let union = with("union", &["--union"]);
+    let union = with("union", &["--directions", "union"]);
     assert!(
         n(&union) >= n(&paper),
         "union {} < both {}",
