@@ -306,11 +306,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     // The outputs are checked before any work (model loading, matching).
     let out_file = AtomicOut::reserve(&args.out, "--out")?;
-    let viz_file = args
-        .viz
-        .as_deref()
-        .map(|p| AtomicOut::reserve(p, "--viz"))
-        .transpose()?;
+    let viz_file = AtomicOut::reserve_optional(args.viz.as_deref(), "--viz")?;
     let runner = PairRunner::new(&args.options)?;
     let masks = match (&args.masks0, &args.masks1) {
         (Some(m0), Some(m1)) => Some((m0.as_path(), m1.as_path())),

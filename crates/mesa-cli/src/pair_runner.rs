@@ -121,7 +121,8 @@ impl PairRunner {
 /// of the same cache, such as parallel batch workers, hold theirs for milliseconds).
 const STALE_TEMPORARY_AGE: std::time::Duration = std::time::Duration::from_secs(120);
 
-/// Removes the temporaries (`*.tmp<pid>.json`) a killed run left in the mask cache `dir`.
+/// Removes the temporaries ([`crate::atomic_out::temporary_path`]) a killed run left in the
+/// mask cache `dir`.
 fn remove_stale_temporaries(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
@@ -130,9 +131,8 @@ fn remove_stale_temporaries(dir: &Path) {
         let name = entry.file_name();
         let is_temporary = name
             .to_str()
-            .and_then(|n| n.strip_suffix(".json"))
-            .and_then(|n| n.rsplit_once(".tmp"))
-            .is_some_and(|(_, pid)| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()));
+            .and_then(crate::atomic_out::temporary_target)
+            .is_some();
         let stale = entry
             .metadata()
             .and_then(|m| m.modified())
@@ -170,6 +170,7 @@ mod tests {
         let fresh = write("0123abcd-sam32-640x480.tmp4343.json", false);
         let cached = write("0123abcd-sam32-640x480.json", true);
         let other = write("notes.tmp.json", true);
+        assert!(crate::atomic_out::temporary_target("notes.tmp.json").is_none());
         remove_stale_temporaries(&dir);
         assert!(!stale.exists());
         assert!(fresh.exists() && cached.exists() && other.exists());
