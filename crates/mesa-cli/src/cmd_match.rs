@@ -297,7 +297,7 @@ pub struct Args {
     /// Output JSON (its folder is created; checked before any work, written atomically).
     #[arg(long)]
     pub out: PathBuf,
-    /// Side-by-side PNG of the matches.
+    /// PNG of the matches: both images with the boxes, then one panel per match (its two crops).
     #[arg(long)]
     pub viz: Option<PathBuf>,
 }

@@ -55,7 +55,7 @@ pub enum SimilarityKind {
     Combined,
     /// `learned` (both directions); on a pair where it finds no area match (a wide baseline,
     /// where patch matches vanish) the pair is matched again with `combined` and the
-    /// `consistent` direction rule. The default ([`crate::defaults::SIMILARITY`]).
+    /// `consistent` direction rule. The default (`mesa::defaults::SIMILARITY`).
     Auto,
 }
 
