@@ -1,39 +1,31 @@
 //! Benchmark: one Area Graph from 100 already-decoded masks (target ≤ 5 ms, one core).
 //!
 //! Masks are SAM-like: rectangles and ellipses of log-uniform sizes (20–480 px a side) over a
-//! 640×480 frame, some split in two components, generated deterministically here.
+//! 640×480 frame, some split in two components, generated deterministically here (ChaCha8).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use mesa_area_graph::{AreaGraph, AreaGraphConfig};
 use mesa_core::{Mask, Masks, PixelBox, Size};
-
-struct Rng(u64);
-impl Rng {
-    fn next(&mut self) -> f64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        (self.0.wrapping_mul(0x2545_F491_4F6C_DD1D) >> 11) as f64 / (1u64 << 53) as f64
-    }
-}
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
 fn random_masks(n: usize, seed: u64) -> Masks {
     let frame = Size::new(640, 480);
-    let mut rng = Rng(seed);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut set = Masks::new(frame);
     for _ in 0..n {
-        let w = (20.0 * (24.0f64).powf(rng.next())) as u32;
-        let h = ((w as f64) * (0.4 + 1.6 * rng.next())) as u32;
+        let w = (20.0 * (24.0f64).powf(rng.random::<f64>())) as u32;
+        let h = ((w as f64) * (0.4 + 1.6 * rng.random::<f64>())) as u32;
         let (w, h) = (w.clamp(4, 640), h.clamp(4, 480));
-        let x0 = (rng.next() * (640 - w + 1) as f64) as u32;
-        let y0 = (rng.next() * (480 - h + 1) as f64) as u32;
+        let x0 = (rng.random::<f64>() * (640 - w + 1) as f64) as u32;
+        let y0 = (rng.random::<f64>() * (480 - h + 1) as f64) as u32;
         let b = PixelBox {
             x0,
             y0,
             x1: x0 + w,
             y1: y0 + h,
         };
-        let kind = (rng.next() * 3.0) as u32;
+        let kind = (rng.random::<f64>() * 3.0) as u32;
         let (cx, cy) = ((x0 + x0 + w) as f32 / 2.0, (y0 + y0 + h) as f32 / 2.0);
         let (rx, ry) = (w as f32 / 2.0, h as f32 / 2.0);
         let m = match kind {

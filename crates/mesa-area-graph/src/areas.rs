@@ -419,19 +419,20 @@ mod tests {
         (b.x0, b.y0, b.x1, b.y1)
     }
 
+    /// The mask of the pixels of frame `f` where `keep` holds.
+    fn mask_where(f: Size, keep: impl FnMut(u32, u32) -> bool) -> Mask {
+        let whole = PixelBox {
+            x0: 0,
+            y0: 0,
+            x1: f.width,
+            y1: f.height,
+        };
+        Mask::from_fn(f, whole, keep)
+    }
+
     #[test]
     fn diagonal_pixels_are_one_component() {
-        let f = Size::new(6, 6);
-        let m = Mask::from_fn(
-            f,
-            PixelBox {
-                x0: 0,
-                y0: 0,
-                x1: 6,
-                y1: 6,
-            },
-            |x, y| x == y,
-        );
+        let m = mask_where(Size::new(6, 6), |x, y| x == y);
         let c = components(&m, 0.0, true);
         assert_eq!(c.len(), 1);
         assert_eq!(key(&c[0].0), (0, 0, 6, 6));
@@ -440,17 +441,9 @@ mod tests {
     #[test]
     fn u_shape_merges_late() {
         // Two arms joined only at the bottom row: the run union-find must merge them.
-        let f = Size::new(7, 5);
-        let m = Mask::from_fn(
-            f,
-            PixelBox {
-                x0: 0,
-                y0: 0,
-                x1: 7,
-                y1: 5,
-            },
-            |x, y| x == 1 || x == 5 || (y == 4 && (1..=5).contains(&x)),
-        );
+        let m = mask_where(Size::new(7, 5), |x, y| {
+            x == 1 || x == 5 || (y == 4 && (1..=5).contains(&x))
+        });
         let c = components(&m, 0.0, true);
         assert_eq!(c.len(), 1);
         assert_eq!(c[0].1.as_ref().unwrap().pixel_count(), m.pixel_count());

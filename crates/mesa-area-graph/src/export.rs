@@ -192,13 +192,8 @@ fn draw_box(img: &mut RgbImage, b: &BoxF, c: [u8; 3], thick: i64) {
 }
 
 fn draw_line(img: &mut RgbImage, a: (f32, f32), b: (f32, f32), c: [u8; 3]) {
-    let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as i64;
-    for i in 0..=steps {
-        let t = i as f32 / steps as f32;
-        let x = a.0 + t * (b.0 - a.0);
-        let y = a.1 + t * (b.1 - a.1);
-        mesa_image::put_clipped(img, x.round() as i64, y.round() as i64, c);
-    }
+    let wide = |p: (f32, f32)| (f64::from(p.0), f64::from(p.1));
+    mesa_image::draw_line(img, wide(a), wide(b), c);
 }
 
 fn draw_arrow(img: &mut RgbImage, from: (f32, f32), to: (f32, f32), c: [u8; 3]) {

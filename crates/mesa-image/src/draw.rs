@@ -30,6 +30,26 @@ pub fn draw_rect_outline(
     }
 }
 
+/// Draws a 1-pixel line from `a` to `b` (`(x, y)`, pixel centres at integers: each point of
+/// the line is rounded to the nearest pixel), clipped to `image`. Ends far outside the image are
+/// clamped to a margin around it first (so they cost no steps); a line with a NaN or infinite
+/// end is not drawn.
+pub fn draw_line(image: &mut RgbImage, a: (f64, f64), b: (f64, f64), colour: [u8; 3]) {
+    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
+        return;
+    }
+    let limit = f64::from(image.width().max(image.height())) * 4.0 + 16.0;
+    let clamp = |p: (f64, f64)| (p.0.clamp(-limit, limit), p.1.clamp(-limit, limit));
+    let (a, b) = (clamp(a), clamp(b));
+    let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as i64;
+    for i in 0..=steps {
+        let t = i as f64 / steps as f64;
+        let x = a.0 + t * (b.0 - a.0);
+        let y = a.1 + t * (b.1 - a.1);
+        put_clipped(image, x.round() as i64, y.round() as i64, colour);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -57,5 +77,21 @@ mod tests {
         );
         let lit = img.as_raw().chunks_exact(3).filter(|p| *p == c).count();
         assert!(lit > 20, "{lit}");
+    }
+
+    #[test]
+    fn lines_are_drawn_clipped_and_bad_ends_skipped() {
+        let mut img = RgbImage::black(20, 10);
+        let c = [9, 8, 7];
+        draw_line(&mut img, (1.0, 1.0), (18.0, 8.0), c);
+        assert_eq!(img.get(1, 1), Some(c));
+        assert_eq!(img.get(18, 8), Some(c));
+        assert_eq!(img.get(18, 1), Some([0, 0, 0]));
+        // Far-away ends: clamped, the visible part drawn across the image.
+        draw_line(&mut img, (-1e9, 5.0), (1e9, 5.0), [7, 7, 7]);
+        assert!((0..20).all(|x| img.get(x, 5) == Some([7, 7, 7])));
+        let before = img.clone();
+        draw_line(&mut img, (f64::NAN, 0.0), (3.0, 3.0), [5, 5, 5]);
+        assert_eq!(img, before);
     }
 }

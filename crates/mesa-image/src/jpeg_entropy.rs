@@ -669,7 +669,7 @@ impl ScanWalk<'_, '_> {
             }
             if !self.frame.progressive {
                 let table = sc.ac.as_ref().ok_or("no AC table")?;
-                self.sequential_ac(table, precision)?;
+                first_ac(&mut self.reader, table, 1, 63, precision, None)?;
             }
             return Ok(());
         }
@@ -681,81 +681,63 @@ impl ScanWalk<'_, '_> {
         if scan.refinement {
             refine_ac(&mut self.reader, table, scan, nonzero, &mut self.eob_run)
         } else {
+            let progressive = Some((nonzero, &mut self.eob_run));
             first_ac(
                 &mut self.reader,
                 table,
-                scan,
+                scan.start,
+                scan.end,
                 precision,
-                nonzero,
-                &mut self.eob_run,
+                progressive,
             )
         }
     }
-
-    /// The 63 AC coefficients of a sequential block.
-    fn sequential_ac(&mut self, table: &HuffmanTable, precision: u32) -> Result<(), String> {
-        let mut k = 1usize;
-        while k < 64 {
-            let rs = self.reader.symbol(table)?;
-            let (run, size) = (usize::from(rs >> 4), u32::from(rs & 15));
-            if size == 0 {
-                if run != 15 {
-                    return Ok(()); // End of block.
-                }
-                if k + 16 > 64 {
-                    return Err(past_end(k + 15, 63));
-                }
-                k += 16;
-                continue;
-            }
-            k += run;
-            if k > 63 {
-                return Err(past_end(k, 63));
-            }
-            check_ac_size(size, precision)?;
-            self.reader.bits(size)?;
-            k += 1;
-        }
-        Ok(())
-    }
 }
 
-/// A progressive first AC scan's block (T.81 G.1.2.2): coefficients `start..=end`, or a
-/// block of an end-of-band run.
+/// The AC coefficients `start..=end` (zig-zag positions) of a block coded once: a sequential
+/// block (`1..=63`, `progressive` `None`: a zero run short of 15 ends the block) or a block of a
+/// progressive first AC scan (T.81 G.1.2.2; `progressive` holds the block's nonzero positions,
+/// marked here, and the end-of-band run, which it starts or uses up).
 fn first_ac(
     reader: &mut BitReader<'_>,
     table: &HuffmanTable,
-    scan: &Scan,
+    start: usize,
+    end: usize,
     precision: u32,
-    nonzero: &mut u64,
-    eob_run: &mut u32,
+    mut progressive: Option<(&mut u64, &mut u32)>,
 ) -> Result<(), String> {
-    if *eob_run > 0 {
-        *eob_run -= 1;
-        return Ok(());
+    if let Some((_, eob_run)) = progressive.as_mut() {
+        if **eob_run > 0 {
+            **eob_run -= 1;
+            return Ok(());
+        }
     }
-    let mut k = scan.start;
-    while k <= scan.end {
+    let mut k = start;
+    while k <= end {
         let rs = reader.symbol(table)?;
         let (run, size) = (usize::from(rs >> 4), u32::from(rs & 15));
         if size == 0 {
             if run < 15 {
-                *eob_run = (1 << run) - 1 + reader.bits(run as u32)?;
-                return Ok(());
+                if let Some((_, eob_run)) = progressive.as_mut() {
+                    **eob_run = (1 << run) - 1 + reader.bits(run as u32)?;
+                }
+                return Ok(()); // End of block (of band).
             }
-            if k + 16 > scan.end + 1 {
-                return Err(past_end(k + 15, scan.end));
+            if k + 16 > end + 1 {
+                return Err(past_end(k + 15, end));
             }
             k += 16;
             continue;
         }
         k += run;
-        if k > scan.end {
-            return Err(past_end(k, scan.end));
+        if k > end {
+            return Err(past_end(k, end));
         }
         check_ac_size(size, precision)?;
         reader.bits(size)?;
-        *nonzero |= 1 << k;
+        if let Some((nonzero, _)) = progressive.as_mut() {
+            **nonzero |= 1 << k;
+        }
         k += 1;
     }
     Ok(())

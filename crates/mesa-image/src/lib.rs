@@ -9,7 +9,8 @@
 //!   pixels are exactly those OpenCV's `imread` and PIL see.
 //! * [`save_png`]: PNG writing.
 //! * [`resize_bilinear`]: the one resize of RGB images (bilinear, pixel centres aligned).
-//! * [`hsv_to_rgb`], [`distinct_colour`], [`draw_rect_outline`], [`put_clipped`]: pictures.
+//! * [`hsv_to_rgb`], [`distinct_colour`], [`draw_rect_outline`], [`draw_line`], [`put_clipped`]:
+//!   pictures.
 //!
 //! See `docs/image.md`.
 #![warn(missing_docs)]
@@ -32,7 +33,7 @@ pub use decode::{
     decode_rgb, decode_rgb_with, load_rgb, load_rgb_with, DecodeOptions, JpegStrictness,
     MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE, SUPPORTED_IMAGE_FORMATS,
 };
-pub use draw::{draw_rect_outline, put_clipped};
+pub use draw::{draw_line, draw_rect_outline, put_clipped};
 pub use error::ImageError;
 pub use mesa_core::{RgbImage, Size};
 pub use png::{encode_png, save_png};

@@ -247,6 +247,21 @@ fn assert_damaged(e: &ImageError, path: &Path) {
     );
 }
 
+/// Writes `bad` to `dir/name` and checks that strict loading refuses it naming the file, and
+/// that lenient loading gives libjpeg's pixels of it, damage included (as before strict
+/// decoding); returns those pixels and the error.
+fn refused_strict_decoded_lenient(dir: &Path, name: &str, bad: &[u8]) -> (Vec<u8>, ImageError) {
+    let p = write(dir, name, bad);
+    let e = match load_rgb(&p) {
+        Ok(_) => panic!("{name}: strict decoding accepts damaged data"),
+        Err(e) => e,
+    };
+    assert_damaged(&e, &p);
+    let lenient = load_rgb_with(&p, LENIENT).unwrap_or_else(|e| panic!("{name}: lenient: {e}"));
+    assert_eq!(lenient.as_raw(), &libjpeg_pixels(bad).2, "{name}: lenient");
+    (lenient.into_raw(), e)
+}
+
 /// libjpeg-turbo's RGB pixels of `bytes` with OpenCV's and PIL's settings, called directly (the
 /// decoder's own error manager: warnings ignored).
 fn libjpeg_pixels(bytes: &[u8]) -> (usize, usize, Vec<u8>) {
@@ -289,15 +304,11 @@ fn overwritten_scan_bytes_are_refused_naming_the_file() {
     let good = jpeg();
     for n in [1, 16, 200] {
         let bad = overwritten(&good, n);
-        let p = write(&d, &format!("overwritten-{n}.jpg"), &bad);
-        let e = load_rgb(&p).expect_err("strict decoding refuses damaged data");
-        assert_damaged(&e, &p);
-        // Lenient: libjpeg's pixels, damaged part included, as before strict decoding.
-        let lenient = load_rgb_with(&p, LENIENT).unwrap();
-        assert_eq!(lenient.as_raw(), &libjpeg_pixels(&bad).2);
+        let name = format!("overwritten-{n}.jpg");
+        let (lenient, _) = refused_strict_decoded_lenient(&d, &name, &bad);
         assert_ne!(
-            lenient.as_raw(),
-            &libjpeg_pixels(&good).2,
+            lenient,
+            libjpeg_pixels(&good).2,
             "the damage shows in the pixels"
         );
     }
@@ -310,11 +321,7 @@ fn deleted_scan_bytes_are_refused_naming_the_file() {
     for n in [6, 16, 200] {
         let bad = deleted(&good, n);
         assert_eq!(bad.len(), good.len() - n);
-        let p = write(&d, &format!("deleted-{n}.jpg"), &bad);
-        let e = load_rgb(&p).expect_err("strict decoding refuses damaged data");
-        assert_damaged(&e, &p);
-        let lenient = load_rgb_with(&p, LENIENT).unwrap();
-        assert_eq!(lenient.as_raw(), &libjpeg_pixels(&bad).2);
+        refused_strict_decoded_lenient(&d, &format!("deleted-{n}.jpg"), &bad);
     }
 }
 
@@ -331,13 +338,7 @@ fn damage_between_restart_markers_is_refused() {
         ("deleted-1.jpg", deleted(&good, 1)),
         ("deleted-16.jpg", deleted(&good, 16)),
     ] {
-        let p = write(&d, name, &bad);
-        let e = decode_rgb_with(&p, &bad, DecodeOptions::default()).expect_err(name);
-        assert_damaged(&e, &p);
-        assert!(
-            load_rgb_with(&p, LENIENT).is_ok(),
-            "{name}: lenient decodes"
-        );
+        refused_strict_decoded_lenient(&d, name, &bad);
     }
 }
 
@@ -355,14 +356,11 @@ fn a_missing_restart_marker_is_refused() {
         .expect("a restart marker");
     let mut bad = good.clone();
     bad[rst + 1] = 0xD0 + (bad[rst + 1] - 0xD0 + 1) % 8;
-    let p = write(&d, "renumbered.jpg", &bad);
-    let e = load_rgb(&p).expect_err("strict decoding refuses a wrong restart marker");
-    assert_damaged(&e, &p);
+    let (_, e) = refused_strict_decoded_lenient(&d, "renumbered.jpg", &bad);
     assert!(
         e.to_string().contains("instead of RST"),
         "{e} names the restart marker"
     );
-    assert!(load_rgb_with(&p, LENIENT).is_ok());
 }
 
 #[test]

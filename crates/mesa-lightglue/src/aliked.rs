@@ -5,10 +5,11 @@
 use std::path::Path;
 
 use mesa_aliked::{Aliked, AlikedConfig, AlikedFeatures, AlikedVariant};
-use mesa_core::{CoreError, Correspondence, PointMatcher, RgbImage, Size};
+use mesa_core::{Correspondence, RgbImage, Size};
 use tch::Device;
 
-use crate::{warm_up_image, LightGlue, LightGlueError};
+use crate::features::{point_matcher_by_match_images, warm_up_with};
+use crate::{LightGlue, LightGlueError};
 
 /// Matches two ALIKED feature sets with LightGlue; correspondences in mesa-core's continuous
 /// image frame (the package's keypoints + 0.5), scored by LightGlue's match confidence.
@@ -17,15 +18,7 @@ pub fn match_aliked_image_frame(
     f0: &AlikedFeatures,
     f1: &AlikedFeatures,
 ) -> Result<Vec<Correspondence>, LightGlueError> {
-    let m = lightglue.match_keypoints(
-        &f0.keypoints,
-        &f0.descriptors,
-        f0.image_size,
-        &f1.keypoints,
-        &f1.descriptors,
-        f1.image_size,
-    )?;
-    let mut c = m.correspondences(&f0.keypoints, &f1.keypoints)?;
+    let mut c = lightglue.match_features(f0, f1)?;
     for m in &mut c {
         m.x0 += 0.5;
         m.y0 += 0.5;
@@ -94,8 +87,7 @@ impl AlikedLightGlue {
     /// Runs both networks once on a textured image of `size`, so libtorch's one-time set-up
     /// is not charged to the first real pair.
     pub fn warm_up(&self, size: Size) -> Result<(), LightGlueError> {
-        let image = warm_up_image(size)?;
-        self.match_images(&image, &image).map(|_| ())
+        warm_up_with(size, |a, b| self.match_images(a, b))
     }
 
     /// Extracts ALIKED features of each image and matches them; correspondences in each
@@ -116,17 +108,4 @@ impl AlikedLightGlue {
     }
 }
 
-impl PointMatcher for AlikedLightGlue {
-    fn name(&self) -> &str {
-        "aliked-lightglue"
-    }
-
-    fn match_pair(
-        &mut self,
-        crop0: &RgbImage,
-        crop1: &RgbImage,
-    ) -> Result<Vec<Correspondence>, CoreError> {
-        self.match_images(crop0, crop1)
-            .map_err(|e| CoreError::backend("aliked-lightglue", e))
-    }
-}
+point_matcher_by_match_images!(AlikedLightGlue, "aliked-lightglue");

@@ -19,7 +19,7 @@
 //! mutual-best filtering at `filter_threshold = 0.1`.
 //!
 //! * [`LightGlue`] (alias [`LighterGlue`]): the model; [`LightGlue::match_pair`] matches two
-//!   keypoint sets.
+//!   keypoint sets, [`LightGlue::match_features`] two extractors' [`KeypointFeatures`].
 //! * [`LightGlueConfig`]: filter threshold, pruning, early stopping, attention precision.
 //! * [`assignment`]: the log double-softmax and the match filter, usable alone.
 //! * [`XFeatLighterGlue`]: XFeat keypoints + LighterGlue; [`AlikedLightGlue`]: ALIKED keypoints
@@ -33,6 +33,7 @@
 pub mod aliked;
 pub mod assignment;
 pub mod error;
+pub mod features;
 pub mod model;
 pub mod weights;
 pub mod xfeat;
@@ -45,6 +46,7 @@ use tch::{Device, Kind, Tensor};
 pub use aliked::{match_aliked_image_frame, AlikedLightGlue};
 pub use assignment::{filter_matches, sigmoid_log_double_softmax, Filtered};
 pub use error::LightGlueError;
+pub use features::KeypointFeatures;
 pub use model::{confidence_threshold, Arch, DESCRIPTOR_DIM, INPUT_DIM, N_LAYERS};
 /// The `tch` crate this one is built on (for `Device`, `Tensor`).
 pub use tch;
@@ -498,29 +500,29 @@ impl LightGlue {
                 tokens = Some((t0, t1));
             }
             if let Some(width) = prune {
-                if desc0.size()[1] > pruning_th {
-                    let scores = net.log_assignment[i].matchability(&desc0)?;
-                    let keep = pruning_keep(
+                let threshold = confidence_threshold(i, n_layers);
+                let assignment = &net.log_assignment[i];
+                for (desc, enc, ind, tokens) in [
+                    (
+                        &mut desc0,
+                        &mut enc0,
+                        &mut ind0,
                         tokens.as_ref().map(|t| &t.0),
-                        &scores,
-                        confidence_threshold(i, n_layers),
-                        width,
-                    )?;
-                    ind0 = ind0.f_index_select(0, &keep)?;
-                    desc0 = desc0.f_index_select(1, &keep)?;
-                    enc0 = enc0.select(&keep)?;
-                }
-                if desc1.size()[1] > pruning_th {
-                    let scores = net.log_assignment[i].matchability(&desc1)?;
-                    let keep = pruning_keep(
+                    ),
+                    (
+                        &mut desc1,
+                        &mut enc1,
+                        &mut ind1,
                         tokens.as_ref().map(|t| &t.1),
-                        &scores,
-                        confidence_threshold(i, n_layers),
-                        width,
-                    )?;
-                    ind1 = ind1.f_index_select(0, &keep)?;
-                    desc1 = desc1.f_index_select(1, &keep)?;
-                    enc1 = enc1.select(&keep)?;
+                    ),
+                ] {
+                    if desc.size()[1] > pruning_th {
+                        let scores = assignment.matchability(desc)?;
+                        let keep = pruning_keep(tokens, &scores, threshold, width)?;
+                        *ind = ind.f_index_select(0, &keep)?;
+                        *desc = desc.f_index_select(1, &keep)?;
+                        *enc = enc.select(&keep)?;
+                    }
                 }
                 let (k0n, k1n) = (desc0.size()[1], desc1.size()[1]);
                 if k0n == 0 || k1n == 0 {

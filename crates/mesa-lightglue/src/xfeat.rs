@@ -4,11 +4,12 @@
 
 use std::path::Path;
 
-use mesa_core::{CoreError, Correspondence, PointMatcher, RgbImage, Size};
+use mesa_core::{Correspondence, RgbImage, Size};
 use mesa_xfeat::{Features, XFeat};
 use tch::Device;
 
-use crate::{warm_up_image, LightGlueError, LighterGlue};
+use crate::features::{point_matcher_by_match_images, warm_up_with};
+use crate::{LightGlueError, LighterGlue};
 
 /// Keypoints per image of [`XFeatLighterGlue`] (the package's `match_lighterglue` default).
 pub const DEFAULT_TOP_K: usize = 4096;
@@ -21,15 +22,7 @@ pub fn match_features_image_frame(
     f0: &Features,
     f1: &Features,
 ) -> Result<Vec<Correspondence>, LightGlueError> {
-    let m = lighterglue.match_keypoints(
-        &f0.keypoints,
-        &f0.descriptors,
-        f0.image_size,
-        &f1.keypoints,
-        &f1.descriptors,
-        f1.image_size,
-    )?;
-    let mut c = m.correspondences(&f0.keypoints, &f1.keypoints)?;
+    let mut c = lighterglue.match_features(f0, f1)?;
     mesa_xfeat::to_image_frame(&mut c, f0, f1);
     Ok(c)
 }
@@ -79,8 +72,7 @@ impl XFeatLighterGlue {
     /// Runs both networks once on a textured image of `size` (a fixed pattern, so both find
     /// keypoints), so libtorch's one-time set-up is not charged to the first real pair.
     pub fn warm_up(&self, size: Size) -> Result<(), LightGlueError> {
-        let image = warm_up_image(size)?;
-        self.match_images(&image, &image).map(|_| ())
+        warm_up_with(size, |a, b| self.match_images(a, b))
     }
 
     /// Detects up to [`Self::top_k`] keypoints in each image and matches them; correspondences
@@ -97,17 +89,4 @@ impl XFeatLighterGlue {
     }
 }
 
-impl PointMatcher for XFeatLighterGlue {
-    fn name(&self) -> &str {
-        "xfeat-lighterglue"
-    }
-
-    fn match_pair(
-        &mut self,
-        crop0: &RgbImage,
-        crop1: &RgbImage,
-    ) -> Result<Vec<Correspondence>, CoreError> {
-        self.match_images(crop0, crop1)
-            .map_err(|e| CoreError::backend("xfeat-lighterglue", e))
-    }
-}
+point_matcher_by_match_images!(XFeatLighterGlue, "xfeat-lighterglue");

@@ -706,57 +706,16 @@ fn npy_values(path: &Path, npy: npyz::NpyFile<&[u8]>) -> Result<Vec<u64>, MaskEr
             format!("structured dtype {}", dtype.descr()),
         ));
     };
-    let err = |e: std::io::Error| MaskError::corrupt(path, NPY, format!("cannot read data: {e}"));
     let v: Vec<u64> = match (ts.type_char(), ts.size_field()) {
-        (TypeChar::Bool, 1) => npy
-            .into_vec::<bool>()
-            .map_err(err)?
-            .into_iter()
-            .map(u64::from)
-            .collect(),
-        (TypeChar::Uint, 1) => npy
-            .into_vec::<u8>()
-            .map_err(err)?
-            .into_iter()
-            .map(u64::from)
-            .collect(),
-        (TypeChar::Uint, 2) => npy
-            .into_vec::<u16>()
-            .map_err(err)?
-            .into_iter()
-            .map(u64::from)
-            .collect(),
-        (TypeChar::Uint, 4) => npy
-            .into_vec::<u32>()
-            .map_err(err)?
-            .into_iter()
-            .map(u64::from)
-            .collect(),
-        (TypeChar::Uint, 8) => npy.into_vec::<u64>().map_err(err)?,
-        (TypeChar::Int, 1) => npy
-            .into_vec::<i8>()
-            .map_err(err)?
-            .into_iter()
-            .map(|x| x as i64 as u64)
-            .collect(),
-        (TypeChar::Int, 2) => npy
-            .into_vec::<i16>()
-            .map_err(err)?
-            .into_iter()
-            .map(|x| x as i64 as u64)
-            .collect(),
-        (TypeChar::Int, 4) => npy
-            .into_vec::<i32>()
-            .map_err(err)?
-            .into_iter()
-            .map(|x| x as i64 as u64)
-            .collect(),
-        (TypeChar::Int, 8) => npy
-            .into_vec::<i64>()
-            .map_err(err)?
-            .into_iter()
-            .map(|x| x as u64)
-            .collect(),
+        (TypeChar::Bool, 1) => npy_widened::<bool>(path, npy, u64::from)?,
+        (TypeChar::Uint, 1) => npy_widened::<u8>(path, npy, u64::from)?,
+        (TypeChar::Uint, 2) => npy_widened::<u16>(path, npy, u64::from)?,
+        (TypeChar::Uint, 4) => npy_widened::<u32>(path, npy, u64::from)?,
+        (TypeChar::Uint, 8) => npy_widened::<u64>(path, npy, |x| x)?,
+        (TypeChar::Int, 1) => npy_widened::<i8>(path, npy, |x| x as i64 as u64)?,
+        (TypeChar::Int, 2) => npy_widened::<i16>(path, npy, |x| x as i64 as u64)?,
+        (TypeChar::Int, 4) => npy_widened::<i32>(path, npy, |x| x as i64 as u64)?,
+        (TypeChar::Int, 8) => npy_widened::<i64>(path, npy, |x| x as u64)?,
         _ => {
             return Err(MaskError::corrupt(
                 path,
@@ -766,6 +725,18 @@ fn npy_values(path: &Path, npy: npyz::NpyFile<&[u8]>) -> Result<Vec<u64>, MaskEr
         }
     };
     Ok(v)
+}
+
+/// The elements of `npy` read as `T`, each widened to `u64` by `widen`.
+fn npy_widened<T: npyz::Deserialize>(
+    path: &Path,
+    npy: npyz::NpyFile<&[u8]>,
+    widen: impl Fn(T) -> u64,
+) -> Result<Vec<u64>, MaskError> {
+    let values = npy
+        .into_vec::<T>()
+        .map_err(|e| MaskError::corrupt(path, NPY, format!("cannot read data: {e}")))?;
+    Ok(values.into_iter().map(widen).collect())
 }
 
 /// Whether the header text declares an object dtype (`'descr': '|O'`), for headers npyz cannot

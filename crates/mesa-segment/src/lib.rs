@@ -12,10 +12,12 @@
 #![warn(missing_docs)]
 #![forbid(unsafe_code)]
 
+mod labels;
 mod union_find;
 
-use mesa_core::{Mask, Masks, PixelBox, RgbImage, Size};
+use mesa_core::{Mask, Masks, RgbImage, Size};
 
+pub use labels::{label_extents, LabelExtent};
 use union_find::UnionFind;
 
 /// Why segmentation failed.
@@ -211,37 +213,16 @@ impl Segmenter {
 
     /// Masks of the components of a label raster that pass the size filters.
     fn component_masks(&self, labels: &[u32], frame: Size) -> Vec<Mask> {
-        let n = labels.iter().map(|&l| l as usize + 1).max().unwrap_or(0);
-        let mut boxes = vec![
-            PixelBox {
-                x0: u32::MAX,
-                y0: u32::MAX,
-                x1: 0,
-                y1: 0
-            };
-            n
-        ];
-        let mut counts = vec![0u64; n];
         let w = frame.width as usize;
-        for (y, row) in labels.chunks_exact(w).enumerate() {
-            for (x, &l) in row.iter().enumerate() {
-                let b = &mut boxes[l as usize];
-                let (x, y) = (x as u32, y as u32);
-                b.x0 = b.x0.min(x);
-                b.y0 = b.y0.min(y);
-                b.x1 = b.x1.max(x + 1);
-                b.y1 = b.y1.max(y + 1);
-                counts[l as usize] += 1;
-            }
-        }
         let max_px = self.config.max_area_fraction as f64 * frame.area() as f64;
         let mut out = Vec::new();
-        for (l, b) in boxes.iter().enumerate() {
-            if counts[l] == 0
+        for (l, extent) in label_extents(labels, w).iter().enumerate() {
+            let b = &extent.bbox;
+            if extent.pixels == 0
                 || (b.width() as u64 * b.height() as u64) < self.config.min_box_area as u64
                 || b.width() < self.config.min_box_side
                 || b.height() < self.config.min_box_side
-                || counts[l] as f64 > max_px
+                || extent.pixels as f64 > max_px
             {
                 continue;
             }

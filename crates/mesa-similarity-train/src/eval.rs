@@ -306,6 +306,17 @@ fn mean(v: impl Iterator<Item = f32>) -> Option<f64> {
     (n > 0).then(|| s / n as f64)
 }
 
+/// The mean of `scores` over the pairs whose overlap (in `overlaps`) satisfies `keep`.
+fn mean_where(scores: &[f32], overlaps: &[f32], keep: impl Fn(f32) -> bool) -> Option<f64> {
+    mean(
+        scores
+            .iter()
+            .zip(overlaps)
+            .filter(|(_, &o)| keep(o))
+            .map(|(s, _)| *s),
+    )
+}
+
 /// Computes the figures from raw scores of `pairs`.
 pub fn figures(pairs: &[EvalAreaPair], raw: &[f32], calibration: &Calibration) -> BackendFigures {
     let ov: Vec<f32> = pairs.iter().map(|p| p.overlap).collect();
@@ -331,29 +342,9 @@ pub fn figures(pairs: &[EvalAreaPair], raw: &[f32], calibration: &Calibration) -
         roc_auc: roc_auc(raw, &labels),
         spearman: spearman(raw, &ov),
         ranking_accuracy: ranking_accuracy(&rank),
-        mean_calibrated_true: mean(
-            cal.iter()
-                .zip(&ov)
-                .filter(|(_, &o)| o > 0.3)
-                .map(|(s, _)| *s),
-        ),
-        mean_calibrated_disjoint: mean(
-            cal.iter()
-                .zip(&ov)
-                .filter(|(_, &o)| o < 0.05)
-                .map(|(s, _)| *s),
-        ),
-        mean_raw_true: mean(
-            raw.iter()
-                .zip(&ov)
-                .filter(|(_, &o)| o > 0.3)
-                .map(|(s, _)| *s),
-        ),
-        mean_raw_disjoint: mean(
-            raw.iter()
-                .zip(&ov)
-                .filter(|(_, &o)| o < 0.05)
-                .map(|(s, _)| *s),
-        ),
+        mean_calibrated_true: mean_where(&cal, &ov, |o| o > 0.3),
+        mean_calibrated_disjoint: mean_where(&cal, &ov, |o| o < 0.05),
+        mean_raw_true: mean_where(raw, &ov, |o| o > 0.3),
+        mean_raw_disjoint: mean_where(raw, &ov, |o| o < 0.05),
     }
 }

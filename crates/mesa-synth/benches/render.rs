@@ -8,28 +8,22 @@ fn bench_render(c: &mut Criterion) {
     let photos = PhotoSet::default();
     let mut g = c.benchmark_group("render_640x480_single_thread");
     g.sample_size(20);
-    g.bench_function("full", |b| {
-        b.iter(|| {
-            render_view(
-                &pair.scene,
-                &pair.cameras[0],
-                &pair.lighting[0],
-                &photos,
-                RenderMode::Full,
-            )
-        })
-    });
-    g.bench_function("geometry_only", |b| {
-        b.iter(|| {
-            render_view(
-                &pair.scene,
-                &pair.cameras[0],
-                &pair.lighting[0],
-                &photos,
-                RenderMode::GeometryOnly,
-            )
-        })
-    });
+    for (name, mode) in [
+        ("full", RenderMode::Full),
+        ("geometry_only", RenderMode::GeometryOnly),
+    ] {
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                render_view(
+                    &pair.scene,
+                    &pair.cameras[0],
+                    &pair.lighting[0],
+                    &photos,
+                    mode,
+                )
+            })
+        });
+    }
     g.finish();
     c.bench_function("generate_pair_640x480", |b| {
         b.iter(|| generate_pair(7, &PairParams::new(Viewpoint::Medium)))

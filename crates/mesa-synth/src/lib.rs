@@ -34,7 +34,7 @@ pub use generate::{generate_pair, PairParams, SyntheticPair, Viewpoint, Viewpoin
 pub use mesa_core::Size;
 pub use mesa_geometry::{Intrinsics, Mat3, RigidTransform, Vec3};
 pub use render::{
-    blur_colour, render_view, Camera, DepthMap, IdMap, Lighting, RenderMode, RenderedView,
+    blur_colour, render_view, Camera, DepthMap, IdMap, Lighting, Raster, RenderMode, RenderedView,
 };
 pub use scene::Scene;
 pub use texture::{PhotoSet, Texture};

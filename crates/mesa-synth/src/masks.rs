@@ -1,6 +1,6 @@
 //! Exact instance masks (a SAM stand-in) from the renderer's id maps.
 
-use mesa_core::{Mask, Masks, PixelBox};
+use mesa_core::{Mask, Masks};
 
 use crate::render::IdMap;
 
@@ -9,35 +9,14 @@ use crate::render::IdMap;
 pub fn masks_from_ids(ids: &IdMap, name: impl Fn(u32) -> String) -> Masks {
     let _span = tracing::info_span!("masks_from_ids").entered();
     let size = ids.size();
-    let max = ids.max_id() as usize;
-    let mut boxes = vec![
-        PixelBox {
-            x0: u32::MAX,
-            y0: u32::MAX,
-            x1: 0,
-            y1: 0
-        };
-        max + 1
-    ];
-    let w = size.width as usize;
-    for (i, &id) in ids.as_slice().iter().enumerate() {
-        if id == 0 {
-            continue;
-        }
-        let (x, y) = ((i % w) as u32, (i / w) as u32);
-        let b = &mut boxes[id as usize];
-        b.x0 = b.x0.min(x);
-        b.y0 = b.y0.min(y);
-        b.x1 = b.x1.max(x + 1);
-        b.y1 = b.y1.max(y + 1);
-    }
+    let extents = mesa_segment::label_extents(ids.as_slice(), size.width as usize);
     let mut masks = Masks::new(size);
-    for (id, b) in boxes.iter().enumerate().skip(1) {
-        if b.x1 == 0 {
+    for (id, extent) in extents.iter().enumerate().skip(1) {
+        if extent.pixels == 0 {
             continue;
         }
         let id = id as u32;
-        let mask = Mask::from_fn(size, *b, |x, y| ids.get(x, y) == id);
+        let mask = Mask::from_fn(size, extent.bbox, |x, y| ids.get(x, y) == id);
         masks.push(mask, Some(1.0), Some(format!("{id}:{}", name(id))));
     }
     masks

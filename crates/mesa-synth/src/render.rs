@@ -48,85 +48,59 @@ pub struct Camera {
     pub world_from_camera: RigidTransform,
 }
 
-/// A depth map in metres along the optical axis (`z` of the camera frame); 0 = no depth.
-#[derive(Debug, Clone, PartialEq)]
-pub struct DepthMap {
+/// A row-major raster of one value per pixel of an image, the default (0) meaning none:
+/// [`DepthMap`] and [`IdMap`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Raster<T> {
     size: Size,
-    metres: Vec<f32>,
+    values: Vec<T>,
 }
 
-impl DepthMap {
-    /// Wraps row-major depths (length `width·height`).
-    pub fn from_raw(size: Size, metres: Vec<f32>) -> Result<DepthMap, mesa_core::CoreError> {
-        if metres.len() != size.area() {
+/// A depth map in metres along the optical axis (`z` of the camera frame); 0 = no depth.
+pub type DepthMap = Raster<f32>;
+
+/// A per-pixel id raster (surface or object ids; 0 = nothing).
+pub type IdMap = Raster<u32>;
+
+impl<T: Copy + Default> Raster<T> {
+    /// Wraps row-major values (length `width·height`).
+    pub fn from_raw(size: Size, values: Vec<T>) -> Result<Self, mesa_core::CoreError> {
+        if values.len() != size.area() {
             return Err(mesa_core::CoreError::BufferSize {
-                got: metres.len(),
+                got: values.len(),
                 width: size.width,
                 height: size.height,
             });
         }
-        Ok(DepthMap { size, metres })
+        Ok(Raster { size, values })
     }
     /// Size in pixels.
     pub fn size(&self) -> Size {
         self.size
     }
-    /// Depth at pixel `(x, y)`; 0 outside or where invalid.
-    pub fn get(&self, x: u32, y: u32) -> f32 {
+    /// Value at pixel `(x, y)`; 0 outside.
+    pub fn get(&self, x: u32, y: u32) -> T {
         if x >= self.size.width || y >= self.size.height {
-            return 0.0;
+            return T::default();
         }
-        self.metres[y as usize * self.size.width as usize + x as usize]
+        self.values[y as usize * self.size.width as usize + x as usize]
     }
     /// The row-major values.
-    pub fn as_slice(&self) -> &[f32] {
-        &self.metres
+    pub fn as_slice(&self) -> &[T] {
+        &self.values
     }
-}
-
-/// A per-pixel id raster (surface or object ids; 0 = nothing).
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct IdMap {
-    size: Size,
-    ids: Vec<u32>,
 }
 
 impl IdMap {
-    /// Wraps row-major ids (length `width·height`).
-    pub fn from_raw(size: Size, ids: Vec<u32>) -> Result<IdMap, mesa_core::CoreError> {
-        if ids.len() != size.area() {
-            return Err(mesa_core::CoreError::BufferSize {
-                got: ids.len(),
-                width: size.width,
-                height: size.height,
-            });
-        }
-        Ok(IdMap { size, ids })
-    }
-    /// Size in pixels.
-    pub fn size(&self) -> Size {
-        self.size
-    }
-    /// Id at pixel `(x, y)`; 0 outside.
-    pub fn get(&self, x: u32, y: u32) -> u32 {
-        if x >= self.size.width || y >= self.size.height {
-            return 0;
-        }
-        self.ids[y as usize * self.size.width as usize + x as usize]
-    }
-    /// The row-major ids.
-    pub fn as_slice(&self) -> &[u32] {
-        &self.ids
-    }
     /// The largest id present.
     pub fn max_id(&self) -> u32 {
-        self.ids.iter().copied().max().unwrap_or(0)
+        self.values.iter().copied().max().unwrap_or(0)
     }
     /// Maps every id through `f`.
     pub fn map(&self, f: impl Fn(u32) -> u32) -> IdMap {
         IdMap {
             size: self.size,
-            ids: self.ids.iter().map(|&i| f(i)).collect(),
+            values: self.values.iter().map(|&i| f(i)).collect(),
         }
     }
 }
@@ -273,7 +247,7 @@ pub fn render_view(
     let size = cam.size;
     let surface_ids = IdMap {
         size,
-        ids: surface_ids,
+        values: surface_ids,
     };
     let object_ids = surface_ids.map(Scene::object_of_surface);
     RenderedView {
@@ -285,7 +259,7 @@ pub fn render_view(
         },
         depth: DepthMap {
             size,
-            metres: depth,
+            values: depth,
         },
         surface_ids,
         object_ids,

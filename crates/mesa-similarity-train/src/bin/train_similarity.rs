@@ -159,6 +159,16 @@ const OPENCV_DOC: &str = "/usr/share/doc/opencv-doc/examples/data";
 /// Names never used for training: the held-out evaluation images.
 const HELD_OUT: &[&str] = &["graf", "oxford-", "rgbd-kinect", "boat"];
 
+/// The backends the held-out evaluation scores, in column order: per-area learned, coverage and
+/// descriptor similarities, then learned and coverage in shared-map mode.
+const BACKEND_COLUMNS: [&str; 5] = [
+    "learned",
+    "coverage",
+    "descriptor",
+    "learned_shared_map",
+    "coverage_shared_map",
+];
+
 fn load_backbone(args: &Args, device: Device) -> Result<Box<dyn DenseBackbone>> {
     match args.backbone.as_str() {
         "random-projection" => Ok(Box::new(RandomProjectionBackbone::new(7, 64))),
@@ -598,64 +608,41 @@ fn evaluate(
                     None => s,
                 })
             };
-            let t = Instant::now();
-            raws[0].extend(learned(FeatureMode::PerArea)?.raw_scores(&refs)?);
-            secs[0] += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            raws[1].extend(
-                CoverageSimilarity::new(
-                    backbone,
-                    &p.rgb0,
-                    &p.rgb1,
-                    area,
-                    FeatureMode::PerArea,
-                    cov_cfg,
-                )?
-                .raw_scores(&refs)?,
-            );
-            secs[1] += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            raws[2].extend(
-                DescriptorSimilarity::new(
-                    backbone,
-                    &p.rgb0,
-                    &p.rgb1,
-                    area,
-                    FeatureMode::PerArea,
-                    Calibration::Identity,
-                )?
-                .raw_scores(&refs)?,
-            );
-            secs[2] += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            raws[3].extend(
-                learned(FeatureMode::SharedMap)?
-                    .head_only()
-                    .raw_scores(&refs)?,
-            );
-            secs[3] += t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            raws[4].extend(
-                CoverageSimilarity::new(
-                    backbone,
-                    &p.rgb0,
-                    &p.rgb1,
-                    area,
-                    FeatureMode::SharedMap,
-                    cov_cfg,
-                )?
-                .raw_scores(&refs)?,
-            );
-            secs[4] += t.elapsed().as_secs_f64();
+            let coverage = |mode: FeatureMode| -> Result<Vec<f32>> {
+                let mut s =
+                    CoverageSimilarity::new(backbone, &p.rgb0, &p.rgb1, area, mode, cov_cfg)?;
+                Ok(s.raw_scores(&refs)?)
+            };
+            // The backends in the order of `BACKEND_COLUMNS`, each timed with its feature set-up.
+            let scorers: [&dyn Fn() -> Result<Vec<f32>>; 5] = [
+                &|| Ok(learned(FeatureMode::PerArea)?.raw_scores(&refs)?),
+                &|| coverage(FeatureMode::PerArea),
+                &|| {
+                    let mut s = DescriptorSimilarity::new(
+                        backbone,
+                        &p.rgb0,
+                        &p.rgb1,
+                        area,
+                        FeatureMode::PerArea,
+                        Calibration::Identity,
+                    )?;
+                    Ok(s.raw_scores(&refs)?)
+                },
+                &|| {
+                    Ok(learned(FeatureMode::SharedMap)?
+                        .head_only()
+                        .raw_scores(&refs)?)
+                },
+                &|| coverage(FeatureMode::SharedMap),
+            ];
+            for (k, scores) in scorers.iter().enumerate() {
+                let t = Instant::now();
+                raws[k].extend(scores()?);
+                secs[k] += t.elapsed().as_secs_f64();
+            }
             all_pairs.extend(ap);
         }
-        let names = [
-            "learned",
-            "coverage",
-            "descriptor",
-            "learned_shared_map",
-            "coverage_shared_map",
-        ];
+        let names = BACKEND_COLUMNS;
         let cals = [
             model.calibration_for("learned"),
             model.calibration_for("coverage"),
@@ -698,23 +685,17 @@ fn evaluate(
 fn held_out_sets(root: Option<PathBuf>, synth: Vec<EvalPair>) -> Vec<(String, Vec<EvalPair>)> {
     let mut sets = Vec::new();
     if let Some(root) = root {
-        let graf = root.join("oxford-graf");
-        match load_homography_pair(
-            &graf.join("img1.png"),
-            &graf.join("img3.png"),
-            &graf.join("H1to3.txt"),
-        ) {
-            Ok(p) => sets.push(("oxford-graf 1→3".to_string(), vec![p])),
-            Err(e) => eprintln!("oxford-graf skipped: {e}"),
-        }
-        let boat = root.join("oxford-boat");
-        match load_homography_pair(
-            &boat.join("img1.png"),
-            &boat.join("img2.png"),
-            &boat.join("H1to2.txt"),
-        ) {
-            Ok(p) => sets.push(("oxford-boat 1→2".to_string(), vec![p])),
-            Err(e) => eprintln!("oxford-boat skipped: {e}"),
+        // Oxford pairs: (folder, the second image's number).
+        for (folder, j) in [("oxford-graf", 3), ("oxford-boat", 2)] {
+            let dir = root.join(folder);
+            match load_homography_pair(
+                &dir.join("img1.png"),
+                &dir.join(format!("img{j}.png")),
+                &dir.join(format!("H1to{j}.txt")),
+            ) {
+                Ok(p) => sets.push((format!("{folder} 1→{j}"), vec![p])),
+                Err(e) => eprintln!("{folder} skipped: {e}"),
+            }
         }
         let pairs: Vec<EvalPair> = match open_rgbd_kinect(&root.join("rgbd-kinect")) {
             Ok(rgbd) => [(1, 2), (2, 3), (3, 4), (4, 5), (1, 3), (2, 4), (3, 5)]
@@ -1103,13 +1084,7 @@ fn main() -> Result<()> {
     };
     // `mesa match` runs in shared-map mode by default (the ≤ 300 ms budget), so the default
     // backend is the better of the two shared-map columns; every column is printed and carded.
-    let names = [
-        "learned",
-        "coverage",
-        "descriptor",
-        "learned_shared_map",
-        "coverage_shared_map",
-    ];
+    let names = BACKEND_COLUMNS;
     let aucs: Vec<f64> = names.iter().map(|n| mean_auc(n)).collect();
     let best = if aucs[3] > aucs[4] {
         "learned"
