@@ -141,23 +141,7 @@ fn scaled(image: &RgbImage, factor: f64) -> RgbImage {
     mesa_image::resize_bilinear(image, Size::new(side(image.width()), side(image.height())))
 }
 
-/// Draws a 1-pixel line from `a` to `b` (canvas pixels), clipped to `canvas`.
-fn draw_line(canvas: &mut RgbImage, a: (f64, f64), b: (f64, f64), colour: [u8; 3]) {
-    if ![a.0, a.1, b.0, b.1].iter().all(|v| v.is_finite()) {
-        return;
-    }
-    // Clipped to a margin around the canvas first, so a far-away end costs no steps.
-    let limit = f64::from(canvas.width().max(canvas.height())) * 4.0 + 16.0;
-    let clamp = |p: (f64, f64)| (p.0.clamp(-limit, limit), p.1.clamp(-limit, limit));
-    let (a, b) = (clamp(a), clamp(b));
-    let steps = (b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil().max(1.0) as i64;
-    for i in 0..=steps {
-        let t = i as f64 / steps as f64;
-        let x = a.0 + t * (b.0 - a.0);
-        let y = a.1 + t * (b.1 - a.1);
-        mesa_image::put_clipped(canvas, x.round() as i64, y.round() as i64, colour);
-    }
-}
+pub(crate) use mesa_image::draw_line;
 
 #[cfg(test)]
 mod tests {
