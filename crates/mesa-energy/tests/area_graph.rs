@@ -54,7 +54,11 @@ fn matches_translated_area_graphs() {
         .match_graphs(&g0, &g1, &mut BoxOverlapSimilarity::from_affine(warp))
         .unwrap();
     assert_eq!(out.stats.nodes0, g0.node_count());
-    assert_eq!(out.stats.sources0, g0.nodes_at_level(MatcherConfig::default().source_level).len());
+    assert_eq!(
+        out.stats.sources0,
+        g0.nodes_at_level(MatcherConfig::default().source_level)
+            .len()
+    );
     assert!(out.stats.sources0 >= 4, "{:?}", out.stats);
     // Every source whose shifted box exists in G¹ finds it.
     let boxes1: Vec<BoxF> = g1

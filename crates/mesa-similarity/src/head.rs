@@ -255,22 +255,10 @@ impl SimilarityHead {
     /// Per-patch activity logits of both sides.
     ///
     /// `desc0`: (B, N0, C), `desc1`: (B, N1, C), L2-normalised frozen backbone descriptors on
-    /// `grid0 = (h0, w0)`, `grid1` patch grids. Returns logits (B, N0) and (B, N1). A head with
-    /// [`HeadConfig::point_evidence`] sees no point matches (all channels 0).
+    /// `grid0 = (h0, w0)`, `grid1` patch grids; `points`: per-patch point-match channels
+    /// `(B, N0, 3)`, `(B, N1, 3)` ([`crate::PointMatchEvidence::patch_channels`]), ignored by a
+    /// head without [`HeadConfig::point_evidence`], zeros when `None` for one with it.
     pub fn forward(
-        &self,
-        desc0: &Tensor,
-        desc1: &Tensor,
-        grid0: (i64, i64),
-        grid1: (i64, i64),
-    ) -> (Tensor, Tensor) {
-        self.forward_with_points(desc0, desc1, grid0, grid1, None)
-    }
-
-    /// [`Self::forward`] with per-patch point-match channels `(B, N0, 3)`, `(B, N1, 3)`
-    /// ([`crate::PointMatchEvidence::patch_channels`]); ignored by a head without
-    /// [`HeadConfig::point_evidence`], zeros when `None` for one with it.
-    pub fn forward_with_points(
         &self,
         desc0: &Tensor,
         desc1: &Tensor,
@@ -318,19 +306,9 @@ impl SimilarityHead {
         (l0, l1)
     }
 
-    /// Activity maps σ⁰, σ¹ (B, N) and raw similarity `mean(σ⁰)·mean(σ¹)` (B).
+    /// Activity maps σ⁰, σ¹ (B, N) and raw similarity `mean(σ⁰)·mean(σ¹)` (B), with optional
+    /// point-match channels ([`Self::forward`]).
     pub fn activity(
-        &self,
-        desc0: &Tensor,
-        desc1: &Tensor,
-        grid0: (i64, i64),
-        grid1: (i64, i64),
-    ) -> (Tensor, Tensor, Tensor) {
-        self.activity_with_points(desc0, desc1, grid0, grid1, None)
-    }
-
-    /// [`Self::activity`] with point-match channels ([`Self::forward_with_points`]).
-    pub fn activity_with_points(
         &self,
         desc0: &Tensor,
         desc1: &Tensor,
@@ -338,7 +316,7 @@ impl SimilarityHead {
         grid1: (i64, i64),
         points: Option<(&Tensor, &Tensor)>,
     ) -> (Tensor, Tensor, Tensor) {
-        let (l0, l1) = self.forward_with_points(desc0, desc1, grid0, grid1, points);
+        let (l0, l1) = self.forward(desc0, desc1, grid0, grid1, points);
         let s0 = l0.sigmoid();
         let s1 = l1.sigmoid();
         let sim = s0.mean_dim([1i64].as_slice(), false, Kind::Float)
@@ -389,7 +367,7 @@ mod tests {
         let head = SimilarityHead::new(&vs.root(), cfg);
         let d0 = rand_desc(2, 12, 64);
         let d1 = rand_desc(2, 20, 64);
-        let (s0, s1, sim) = head.activity(&d0, &d1, (3, 4), (4, 5));
+        let (s0, s1, sim) = head.activity(&d0, &d1, (3, 4), (4, 5), None);
         assert_eq!(s0.size(), vec![2, 12]);
         assert_eq!(s1.size(), vec![2, 20]);
         assert_eq!(sim.size(), vec![2]);
@@ -411,10 +389,15 @@ mod tests {
         );
         let d0 = rand_desc(3, 16, 64);
         let d1 = rand_desc(3, 16, 64);
-        let (_, _, batched) = head.activity(&d0, &d1, (4, 4), (4, 4));
+        let (_, _, batched) = head.activity(&d0, &d1, (4, 4), (4, 4), None);
         for i in 0..3 {
-            let (_, _, one) =
-                head.activity(&d0.narrow(0, i, 1), &d1.narrow(0, i, 1), (4, 4), (4, 4));
+            let (_, _, one) = head.activity(
+                &d0.narrow(0, i, 1),
+                &d1.narrow(0, i, 1),
+                (4, 4),
+                (4, 4),
+                None,
+            );
             let diff = (one.double_value(&[0]) - batched.double_value(&[i])).abs();
             assert!(diff < 1e-5, "{diff}");
         }
@@ -489,7 +472,7 @@ mod tests {
                         let vs = nn::VarStore::new(Device::Cpu);
                         let head = SimilarityHead::new(&vs.root(), cfg);
                         let d = rand_desc(1, 4, 8);
-                        let (_, _, sim) = head.activity(&d, &d, (2, 2), (2, 2));
+                        let (_, _, sim) = head.activity(&d, &d, (2, 2), (2, 2), None);
                         let v = sim.double_value(&[0]);
                         assert!(v.is_finite(), "{cfg:?}: {v}");
                     }

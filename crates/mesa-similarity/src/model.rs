@@ -381,7 +381,7 @@ impl LearnedModel {
     ) -> Result<Vec<f32>, SimilarityError> {
         let dev = self.vs.device();
         let (_, _, sim) = tch::no_grad(|| {
-            self.head.activity_with_points(
+            self.head.activity(
                 &desc0.to_device(dev),
                 &desc1.to_device(dev),
                 grid,

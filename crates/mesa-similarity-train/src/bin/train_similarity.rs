@@ -498,13 +498,9 @@ impl Validation {
         let mut loss_sum = 0.0;
         for b in &self.batches {
             let (l0, l1) = tch::no_grad(|| {
-                model.head.forward_with_points(
-                    &b.desc0,
-                    &b.desc1,
-                    (grid, grid),
-                    (grid, grid),
-                    b.points(),
-                )
+                model
+                    .head
+                    .forward(&b.desc0, &b.desc1, (grid, grid), (grid, grid), b.points())
             });
             let loss = (l0.binary_cross_entropy_with_logits::<Tensor>(
                 &b.labels0,
@@ -944,7 +940,7 @@ fn main() -> Result<()> {
             let b = describe(backbone.as_ref(), &groups, n_patch, mode)?;
             let t_feat = t.elapsed().as_secs_f64();
             let dev = model.vs.device();
-            let (l0, l1) = model.head.forward_with_points(
+            let (l0, l1) = model.head.forward(
                 &b.desc0.to_device(dev),
                 &b.desc1.to_device(dev),
                 (grid, grid),

@@ -29,7 +29,7 @@ fuzz_target!(|data: &[u8]| {
         let head = SimilarityHead::new(&vs.root(), h);
         let d = Tensor::ones([1, 4, h.descriptor_dim], (Kind::Float, Device::Cpu))
             / (h.descriptor_dim as f64).sqrt();
-        let (_, _, sim) = tch::no_grad(|| head.activity(&d, &d, (2, 2), (2, 2)));
+        let (_, _, sim) = tch::no_grad(|| head.activity(&d, &d, (2, 2), (2, 2), None));
         assert_eq!(sim.size(), vec![1]);
     }
 });
