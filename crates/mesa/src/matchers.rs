@@ -119,7 +119,9 @@ impl SharedMatchers {
         }
     }
 
-    fn get(&self, kind: SharedKind) -> Result<Rc<RefCell<Shared>>, MesaError> {
+    /// The shared matcher of `kind`, loaded and warmed up (with `top_k` XFeat keypoints, the
+    /// first consumer's budget) on first use.
+    fn get(&self, kind: SharedKind, top_k: usize) -> Result<Rc<RefCell<Shared>>, MesaError> {
         let cell = match kind {
             SharedKind::XFeatLighterGlue => &self.xfeat_lighterglue,
             SharedKind::AlikedLightGlue => &self.aliked_lightglue,
@@ -129,7 +131,10 @@ impl SharedMatchers {
         }
         let model = match kind {
             SharedKind::XFeatLighterGlue => {
-                let m = XFeatLighterGlue::load(None, None, self.device)?;
+                let mut m = XFeatLighterGlue::load(None, None, self.device)?;
+                // Warmed up at the budget it will run with: libtorch's set-up (and its memory)
+                // follows the keypoint count.
+                m.top_k = top_k;
                 m.warm_up(self.frame)?;
                 Model::XFeatLighterGlue(Box::new(m))
             }
@@ -150,7 +155,7 @@ impl SharedMatchers {
         kind: SharedKind,
         top_k: usize,
     ) -> Result<EvidenceMatcherFn, MesaError> {
-        let shared = self.get(kind)?;
+        let shared = self.get(kind, top_k)?;
         Ok(Box::new(move |a: &RgbImage, b: &RgbImage| {
             shared
                 .try_borrow_mut()
@@ -166,7 +171,7 @@ impl SharedMatchers {
         top_k: usize,
     ) -> Result<Box<dyn PointMatcher>, MesaError> {
         Ok(Box::new(SharedPointMatcher {
-            shared: self.get(kind)?,
+            shared: self.get(kind, top_k)?,
             top_k,
             name: match kind {
                 SharedKind::XFeatLighterGlue => "xfeat-lighterglue",
