@@ -23,10 +23,14 @@ use mesa_core::{Affine2, AreaSimilarity, BoxF, CoreError, Masks, PointMatcher, R
 use mesa_energy::{GraphMatcher, MatcherConfig};
 use serde::{Deserialize, Serialize};
 
+#[cfg(feature = "models")]
+mod backends;
 pub mod defaults;
 pub mod match_file;
 #[cfg(feature = "models")]
 mod matchers;
+#[cfg(feature = "models")]
+mod options;
 #[cfg(feature = "models")]
 pub mod pipeline;
 
