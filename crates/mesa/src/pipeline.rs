@@ -326,12 +326,12 @@ impl Pipeline {
         };
         let _span = tracing::info_span!("auto_fallback").entered();
         let mut second = self.attempt(wide, &pair)?;
-        // The graphs were built once, by the first attempt, whose whole time is its own stage.
-        second.stats.timings_ms.remove("graphs");
+        // The graphs were built once and serve both attempts: `graphs` is that one build,
+        // `first_attempt` the first attempt's time after it, so the stages add up to `total`.
         second
             .stats
             .timings_ms
-            .insert("first_attempt".into(), first_ms);
+            .insert("first_attempt".into(), (first_ms - pair.graphs_ms).max(0.0));
         second
             .stats
             .timings_ms
