@@ -90,13 +90,14 @@ impl Drop for AtomicOut {
     }
 }
 
-/// The temporary file that `target` is written through by this process: `<stem>.tmp<pid>.<ext>`
-/// in the same folder (the extension stays last: image writers choose the format by it; the
-/// process id keeps two processes writing one target apart).
+/// The temporary file that `target` is written through by this thread:
+/// `<stem>.tmp<pid>-<thread>.<ext>` in the same folder (the extension stays last: image writers
+/// choose the format by it; the process id and the thread's number keep two processes, or two
+/// `mesa batch` workers writing one mask-cache file, apart).
 pub fn temporary_path(target: &Path) -> PathBuf {
     let name = target.file_name().unwrap_or(target.as_os_str());
     let mut tmp_name = Path::new(name).file_stem().unwrap_or(name).to_os_string();
-    tmp_name.push(format!(".tmp{}", std::process::id()));
+    tmp_name.push(format!(".tmp{}-{}", std::process::id(), thread_number()));
     if let Some(ext) = Path::new(name).extension() {
         tmp_name.push(".");
         tmp_name.push(ext);
@@ -104,12 +105,26 @@ pub fn temporary_path(target: &Path) -> PathBuf {
     target.with_file_name(tmp_name)
 }
 
+/// A small number of the calling thread, the same for every call on it.
+fn thread_number() -> usize {
+    static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    thread_local! {
+        static NUMBER: usize = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    }
+    NUMBER.with(|n| *n)
+}
+
 /// The target file name that the temporary file named `name` stands for, when `name` is a
-/// [`temporary_path`] of any process (`pair_00003.tmp4711.json` → `pair_00003.json`).
+/// [`temporary_path`] of any process or thread (`pair_00003.tmp4711-2.json` →
+/// `pair_00003.json`; the older `pair_00003.tmp4711.json` too).
 pub fn temporary_target(name: &str) -> Option<String> {
+    let digits = |s: &str| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit());
     let is_tmp_pid = |s: &str| {
         s.strip_prefix("tmp")
-            .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+            .is_some_and(|tag| match tag.split_once('-') {
+                Some((pid, thread)) => digits(pid) && digits(thread),
+                None => digits(tag),
+            })
     };
     let (rest, last) = name.rsplit_once('.')?;
     if is_tmp_pid(last) {
@@ -161,7 +176,26 @@ mod tests {
     fn temporary_names_keep_the_extension_and_read_back() {
         let tmp = temporary_path(Path::new("/out/pair_00003.json"));
         let name = tmp.file_name().unwrap().to_str().unwrap();
-        assert_eq!(name, format!("pair_00003.tmp{}.json", std::process::id()));
+        assert_eq!(
+            name,
+            format!(
+                "pair_00003.tmp{}-{}.json",
+                std::process::id(),
+                thread_number()
+            )
+        );
+        // Two threads (two `mesa batch` workers) write one target through different files.
+        let other = std::thread::spawn(|| temporary_path(Path::new("/out/pair_00003.json")))
+            .join()
+            .unwrap();
+        assert_ne!(other, tmp);
+        assert_eq!(temporary_path(Path::new("/out/pair_00003.json")), tmp);
+        assert_eq!(
+            temporary_target("pair_00003.tmp17-4.json").as_deref(),
+            Some("pair_00003.json")
+        );
+        assert_eq!(temporary_target("pair_00003.tmp17-.json"), None);
+        assert_eq!(temporary_target("pair_00003.tmp-4.json"), None);
         assert_eq!(tmp.parent(), Some(Path::new("/out")));
         assert_eq!(temporary_target(name).as_deref(), Some("pair_00003.json"));
         let bare = temporary_path(Path::new("notes"));

@@ -34,6 +34,10 @@ use std::ops::Range;
 use crate::jpeg_markers::MarkerSegment;
 use crate::{MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE};
 
+/// Bytes of padding allowed between the last scan's data and EOI (cameras that pad; damage
+/// that ends a scan early leaves far more).
+const EOI_PADDING_MAX: usize = 16;
+
 /// Largest number of components of a frame (libjpeg's `MAX_COMPONENTS`).
 const MAX_COMPONENTS: usize = 10;
 
@@ -515,6 +519,12 @@ impl<'a> BitReader<'a> {
     /// Bytes of data left after the bits consumed so far (the partial byte's padding aside),
     /// up to the next marker; `Err` names the first as extraneous.
     fn check_nothing_left(&mut self, after: &str) -> Result<(), String> {
+        self.check_at_most_left(after, false)
+    }
+
+    /// [`Self::check_nothing_left`]; `padding_before_eoi`: up to [`EOI_PADDING_MAX`] bytes are
+    /// allowed when the next marker is EOI (padding some cameras write after the last scan).
+    fn check_at_most_left(&mut self, after: &str, padding_before_eoi: bool) -> Result<(), String> {
         let loaded = self.count as usize / 8; // Whole bytes loaded, not consumed.
         let mut ahead = 0usize;
         let mut i = self.pos;
@@ -531,7 +541,17 @@ impl<'a> BitReader<'a> {
             i += 1;
         }
         let left = loaded + ahead;
-        if left > 0 {
+        // The marker that ends the data (the scan's range stops at its first 0xFF).
+        let next_marker = self
+            .bytes
+            .get(i..)
+            .and_then(|rest| rest.iter().copied().find(|&b| b != 0xFF));
+        let allowed = if padding_before_eoi && next_marker == Some(0xD9) {
+            EOI_PADDING_MAX
+        } else {
+            0
+        };
+        if left > allowed {
             return Err(format!(
                 "{left} bytes of data after the last block {after} (at byte {})",
                 self.near()
@@ -574,7 +594,7 @@ impl<'a> BitReader<'a> {
     /// Ends the scan: nothing left but padding and restart markers.
     fn finish(&mut self) -> Result<(), String> {
         loop {
-            self.check_nothing_left("of the scan")?;
+            self.check_at_most_left("of the scan", true)?;
             // A restart marker after the last interval (some encoders write one): pass it.
             let mut i = self.pos;
             while i < self.end && self.bytes[i] == 0xFF {

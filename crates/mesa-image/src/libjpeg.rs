@@ -29,6 +29,15 @@ const HARMLESS_WARNINGS: [c_int; 1] = [
     mozjpeg_sys::JWRN_JFIF_MAJOR,
 ];
 
+/// Whether the warning is "N extraneous bytes before marker M" for a marker that is not a
+/// restart marker: padding some cameras write between header segments or before the end of
+/// the image. It says nothing about the image data (extraneous bytes inside the scan come
+/// before a restart marker, and the entropy-data walk bounds those before EOI).
+fn is_harmless_padding(err: &mozjpeg_sys::jpeg_error_mgr) -> bool {
+    let marker = err.msg_parm._bindgen_data_[1];
+    err.msg_code == mozjpeg_sys::JWRN_EXTRANEOUS_DATA as c_int && !(0xD0..=0xD7).contains(&marker)
+}
+
 /// libjpeg's recommended size of a `format_message` buffer (`JMSG_LENGTH_MAX`, 200).
 const MESSAGE_LENGTH_MAX: usize = 200;
 
@@ -67,8 +76,10 @@ extern "C-unwind" fn unwind_on_damage(cinfo: &mut jpeg_common_struct, msg_level:
     }
     // SAFETY: libjpeg calls back with `cinfo.err` pointing at the manager it was given, which
     // the decompressor owns for as long as `cinfo` lives.
-    let code = unsafe { cinfo.err.as_ref() }.map_or(0, |err| err.msg_code);
-    if HARMLESS_WARNINGS.contains(&code) {
+    let Some(err) = (unsafe { cinfo.err.as_ref() }) else {
+        return;
+    };
+    if HARMLESS_WARNINGS.contains(&err.msg_code) || is_harmless_padding(err) {
         return;
     }
     let message = formatted_message(cinfo);

@@ -427,3 +427,39 @@ mod no_panic {
         }
     }
 }
+
+/// `bytes` with `padding` inserted just before the end-of-image marker.
+fn padded_before_eoi(bytes: &[u8], padding: &[u8]) -> Vec<u8> {
+    let eoi = bytes.len() - 2;
+    assert_eq!(&bytes[eoi..], &[0xFF, 0xD9], "the file ends with EOI");
+    [&bytes[..eoi], padding, &bytes[eoi..]].concat()
+}
+
+/// Padding some cameras write (a few bytes after the last scan, before EOI; stray bytes between
+/// header segments) is no damage: OpenCV and PIL read such files, and so does strict mode, with
+/// the same pixels as the file without it. A long run before EOI is still refused.
+#[test]
+fn camera_padding_is_accepted_and_long_runs_before_eoi_are_not() {
+    let good = jpeg();
+    let reference = decode_rgb(Path::new("good.jpg"), &good).unwrap();
+    for padding in [&[0x00][..], &[0x00, 0x00, 0x00, 0x00, 0x00], &[0xAB; 16]] {
+        let padded = padded_before_eoi(&good, padding);
+        let img = decode_rgb(Path::new("padded.jpg"), &padded)
+            .unwrap_or_else(|e| panic!("{} bytes before EOI: {e}", padding.len()));
+        assert_eq!(img, reference, "{} bytes before EOI", padding.len());
+    }
+    // Two stray bytes before the quantisation table segment (after SOI's APP0, or SOI itself).
+    let dqt = good
+        .windows(2)
+        .position(|w| w == [0xFF, 0xDB])
+        .expect("a DQT segment");
+    let stray = [&good[..dqt], &[0x00, 0x00][..], &good[dqt..]].concat();
+    let img = decode_rgb(Path::new("stray.jpg"), &stray).unwrap();
+    assert_eq!(img, reference);
+    // 64 bytes of data after the last block are not padding.
+    let long = padded_before_eoi(&good, &[0x55; 64]);
+    let dir = temp_dir("long-padding");
+    let path = write(&dir, "long.jpg", &long);
+    let e = load_rgb(&path).unwrap_err();
+    assert_damaged(&e, &path);
+}
