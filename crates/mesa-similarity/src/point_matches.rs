@@ -23,7 +23,7 @@
 
 use std::collections::HashMap;
 
-use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, Correspondence, ImageSide, Size};
+use mesa_core::{AreaImageRef, AreaSimilarity, BoxF, CoreError, Correspondence, ImageSide};
 use serde::{Deserialize, Serialize};
 
 use crate::{Calibration, SimilarityError};
@@ -37,8 +37,6 @@ pub struct PointMatchEvidence {
     pub xy1: Vec<[f32; 2]>,
     /// Weight of each match (the matcher's confidence, in [0, 1]).
     pub weight: Vec<f32>,
-    /// Graph-frame sizes of image 0 and image 1 (predicted boxes are clipped to them).
-    pub frames: Option<[Size; 2]>,
 }
 
 impl PointMatchEvidence {
@@ -68,12 +66,7 @@ impl PointMatchEvidence {
                 message: format!("match {i} has a non-finite coordinate or a negative weight"),
             });
         }
-        Ok(Self {
-            xy0,
-            xy1,
-            weight,
-            frames: None,
-        })
+        Ok(Self { xy0, xy1, weight })
     }
 
     /// Evidence from a matcher's correspondences (graph frame): each match counts once, or
@@ -96,12 +89,6 @@ impl PointMatchEvidence {
                 })
                 .collect(),
         )
-    }
-
-    /// The same evidence with the two images' graph-frame sizes.
-    pub fn with_frames(mut self, frame0: Size, frame1: Size) -> Self {
-        self.frames = Some([frame0, frame1]);
-        self
     }
 
     /// Number of matches.

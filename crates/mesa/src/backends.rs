@@ -254,11 +254,8 @@ impl Backends<'_> {
             memo.evidence(|| {
                 let _span = tracing::info_span!("lighterglue_evidence").entered();
                 let m = matcher(i0, i1)?;
-                Ok(
-                    PointMatchEvidence::from_correspondences(&m, evidence.weighted)
-                        .map_err(|e| CoreError::backend("lighterglue", e))?
-                        .with_frames(i0.size(), i1.size()),
-                )
+                PointMatchEvidence::from_correspondences(&m, evidence.weighted)
+                    .map_err(|e| CoreError::backend("lighterglue", e))
             })
         }))
     }

@@ -224,8 +224,7 @@ impl PointMatcher {
         rgb1: &mesa_core::RgbImage,
     ) -> Result<PointMatchEvidence> {
         let m = self.matcher.match_images(rgb0, rgb1)?;
-        Ok(PointMatchEvidence::from_correspondences(&m, false)?
-            .with_frames(rgb0.size(), rgb1.size()))
+        Ok(PointMatchEvidence::from_correspondences(&m, false)?)
     }
 
     fn evidence_of(&self, pair: &GeometricPair) -> Result<PointMatchEvidence> {
