@@ -28,7 +28,10 @@ import cv2
 import numpy as np
 
 
-def estimate_pose(kpts0, kpts1, k0, k1, thresh_px, conf, distance):
+METHODS = {"ransac": cv2.RANSAC, "magsac": cv2.USAC_MAGSAC}
+
+
+def estimate_pose(kpts0, kpts1, k0, k1, thresh_px, conf, distance, method="ransac"):
     if len(kpts0) < 5:
         return None
     f_mean = np.mean([k0[0], k1[1], k0[0], k1[1]])
@@ -36,7 +39,7 @@ def estimate_pose(kpts0, kpts1, k0, k1, thresh_px, conf, distance):
     p0 = (kpts0 - 0.5 - np.array([k0[2], k0[3]])[None]) / np.array([k0[0], k0[1]])[None]
     p1 = (kpts1 - 0.5 - np.array([k1[2], k1[3]])[None]) / np.array([k1[0], k1[1]])[None]
     E, mask = cv2.findEssentialMat(p0, p1, np.eye(3), threshold=norm_thresh, prob=conf,
-                                   method=cv2.RANSAC)
+                                   method=METHODS[method])
     if E is None:
         return None
     best_num_inliers = 0
@@ -71,10 +74,12 @@ def main():
     ap.add_argument("--threshold", type=float, default=0.5, help="RANSAC threshold, px")
     ap.add_argument("--conf", type=float, default=0.99999, help="RANSAC confidence")
     ap.add_argument("--distance", type=float, default=50.0, help="recoverPose distanceThresh")
+    ap.add_argument("--method", choices=sorted(METHODS), default="ransac",
+                    help="findEssentialMat method: RANSAC (LoFTR protocol) or USAC_MAGSAC (MAGSAC++)")
     args = ap.parse_args()
     with open(args.input) as f:
         data = json.load(f)
-    lines = [f"# opencv {cv2.__version__} findEssentialMat(RANSAC, prob {args.conf}, "
+    lines = [f"# opencv {cv2.__version__} findEssentialMat({args.method.upper()}, prob {args.conf}, "
              f"{args.threshold} px / mean focal) + recoverPose(distanceThresh {args.distance}); "
              f"runs {args.runs}, permutation seed {args.seed}"]
     for pair in data["pairs"]:
@@ -84,7 +89,7 @@ def main():
             order = np.arange(len(m)) if r == 0 else np.random.default_rng([args.seed, r]).permutation(len(m))
             mm = m[order]
             est = estimate_pose(mm[:, :2].copy(), mm[:, 2:].copy(), pair["k0"], pair["k1"],
-                                args.threshold, args.conf, args.distance)
+                                args.threshold, args.conf, args.distance, args.method)
             if est is None:
                 r_err, t_err = 180.0, 180.0
             else:

@@ -6,6 +6,7 @@
 //! * [`five_point`]: the Stewénius–Engels–Nistér 5-point essential-matrix solver.
 //! * [`pose`]: RANSAC essential matrix + `recoverPose` cheirality vote (LoFTR protocol) and the
 //!   pose error `max(angle R, angle t folded to ≤ 90°)`.
+//! * [`lo_msac`]: LO-MSAC essential matrix (EGAM's estimator, eval's second pose estimator).
 //! * [`auc`]: SuperGlue's `pose_auc`.
 //! * [`gt`]: ground-truth geometry ([`GtGeometry`]: [`Homography`], [`DepthPose`]).
 //! * [`area`]: AOR (and the authors' `aor_ref`), AMP in both variants, AreaNum, ACR.
@@ -27,6 +28,7 @@ pub mod datasets;
 pub mod error;
 pub mod five_point;
 pub mod gt;
+pub mod lo_msac;
 pub mod mma;
 pub mod pose;
 pub mod synthetic;
@@ -42,4 +44,6 @@ pub use mesa_core::Correspondence;
 pub use mesa_geometry as geometry;
 pub use mesa_geometry::{Intrinsics, Mat3, RigidTransform, Vec3};
 pub use mma::{mma, Mma};
-pub use pose::{estimate_relative_pose, pose_error, PoseConfig, PoseError, PoseEstimate};
+pub use pose::{
+    estimate_relative_pose, pose_error, EssentialEstimator, PoseConfig, PoseError, PoseEstimate,
+};

@@ -36,6 +36,20 @@ pub struct PoseConfig {
     pub distance_threshold: f64,
     /// Seed of the RANSAC sampler.
     pub seed: u64,
+    /// The robust estimator of E (default: OpenCV's RANSAC, the LoFTR protocol).
+    #[serde(default)]
+    pub estimator: EssentialEstimator,
+}
+
+/// The robust estimator of the essential matrix.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum EssentialEstimator {
+    /// OpenCV's `findEssentialMat(RANSAC)`: inlier counting (the LoFTR protocol).
+    #[default]
+    Ransac,
+    /// LO-MSAC ([`crate::lo_msac`]): truncated-quadratic scoring and local optimisation.
+    LoMsac,
 }
 
 impl Default for PoseConfig {
@@ -46,6 +60,7 @@ impl Default for PoseConfig {
             max_iterations: 1000,
             distance_threshold: 50.0,
             seed: 0,
+            estimator: EssentialEstimator::Ransac,
         }
     }
 }
@@ -123,7 +138,7 @@ pub fn sampson_sq(e: &Mat3, p: &NormalisedPair) -> f64 {
 }
 
 /// OpenCV's `RANSACUpdateNumIters`.
-fn update_num_iters(
+pub(crate) fn update_num_iters(
     confidence: f64,
     outlier_ratio: f64,
     model_points: i32,
@@ -218,6 +233,21 @@ pub fn find_essential_ransac(
         inliers: best_mask,
         iterations: iter,
     })
+}
+
+/// The essential matrix of `points` by `cfg.estimator` ([`find_essential_ransac`] or
+/// [`crate::lo_msac::find_essential_lo_msac`]); `threshold` in normalised units.
+pub fn find_essential(
+    points: &[NormalisedPair],
+    threshold: f64,
+    cfg: &PoseConfig,
+) -> Option<EssentialRansac> {
+    match cfg.estimator {
+        EssentialEstimator::Ransac => find_essential_ransac(points, threshold, cfg),
+        EssentialEstimator::LoMsac => {
+            crate::lo_msac::find_essential_lo_msac(points, threshold, cfg)
+        }
+    }
 }
 
 /// The four (R, t) decompositions of E, in OpenCV's order: (R1, t), (R2, t), (R1, −t), (R2, −t).
@@ -433,7 +463,7 @@ pub fn estimate_from_normalised(
     threshold: f64,
     cfg: &PoseConfig,
 ) -> Option<PoseEstimate> {
-    let ransac = find_essential_ransac(points, threshold, cfg)?;
+    let ransac = find_essential(points, threshold, cfg)?;
     let num_inliers = ransac.inliers.iter().filter(|&&b| b).count();
     let mut best: Option<PoseEstimate> = None;
     for e in &ransac.candidates {
