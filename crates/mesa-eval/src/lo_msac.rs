@@ -67,18 +67,14 @@ pub fn essential_weighted_least_squares(points: &[(&NormalisedPair, f64)]) -> Op
     for (p, w) in points {
         let (x0, y0, x1, y1) = (p[0], p[1], p[2], p[3]);
         let row = [x1 * x0, x1 * y0, x1, y1 * x0, y1 * y0, y1, x0, y0, 1.0];
-        for i in 0..9 {
-            for j in i..9 {
-                ata[i][j] += w * row[i] * row[j];
+        for (i, ata_row) in ata.iter_mut().enumerate() {
+            for (j, a) in ata_row.iter_mut().enumerate().skip(i) {
+                *a += w * row[i] * row[j];
             }
         }
     }
-    for i in 0..9 {
-        for j in 0..i {
-            ata[i][j] = ata[j][i];
-        }
-    }
-    let a = faer::Mat::<f64>::from_fn(9, 9, |i, j| ata[i][j]);
+    // Upper triangle filled; faer reads the lower one from the mirrored index.
+    let a = faer::Mat::<f64>::from_fn(9, 9, |i, j| ata[i.min(j)][i.max(j)]);
     let eig = a.self_adjoint_eigen(faer::Side::Lower).ok()?;
     // Eigenvalues ascending: the first column is the null vector.
     let v = eig.U();
