@@ -44,7 +44,7 @@ enum Command {
     Auc(auc::Args),
     /// Area-matching evaluation of `mesa batch` on sets with GT (oxford-boat, oxford-graf,
     /// rgbd-kinect, scannet-scene0002, scannet-wide, synthetic, synthetic-wide, all, …).
-    Eval(eval::Args),
+    Eval(Box<eval::Args>),
     /// Train the learned area-similarity head (arguments go to the trainer).
     TrainSimilarity(train::Args),
     /// Run benchmarks that compare against external implementations.
@@ -74,7 +74,7 @@ fn main() -> ExitCode {
         Command::Auc(a) => auc::run(a),
         Command::Bench(a) => bench::run(a),
         Command::TrainSimilarity(a) => train::run(a),
-        Command::Eval(a) => eval::run(a),
+        Command::Eval(a) => eval::run(*a),
         Command::Faults(a) => faults::run(a),
     };
     match result {

@@ -1,43 +1,12 @@
-//! Geometric area filter (in the spirit of SGAM's geometry area matching; docs/a2pm.md): one
-//! fundamental matrix is fitted by RANSAC to the matches of all areas together; an area whose
-//! matches mostly disagree with it (inlier share below `min_inlier_share`) is a wrong area match
-//! and all its point matches are dropped. Needs no intrinsics, so it works on any image pair; on
-//! a planar scene every area is consistent with the fitted F and nothing is dropped.
+//! Epipolar geometry in image pixels for EGAM ([`crate::egam`]): the normalised 8-point
+//! fundamental matrix, the Sampson distance and a RANSAC fit refined on its inliers.
 
 use mesa_core::Correspondence;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::{Deserialize, Serialize};
 
 /// A 3×3 matrix, row-major rows.
 pub type Mat3 = [[f64; 3]; 3];
-
-/// Settings of the geometric area filter.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct GeometricFilterConfig {
-    /// Inlier threshold on the Sampson distance, image pixels.
-    pub threshold_px: f64,
-    /// An area is kept when at least this share of its matches are inliers of the common F.
-    pub min_inlier_share: f64,
-    /// RANSAC iterations (8-point samples).
-    pub iterations: usize,
-    /// Fewer matches than this in total: no filtering (F cannot be trusted).
-    pub min_total_matches: usize,
-    /// Seed of the deterministic sampler.
-    pub seed: u64,
-}
-
-impl Default for GeometricFilterConfig {
-    fn default() -> Self {
-        Self {
-            threshold_px: 2.0,
-            min_inlier_share: 0.3,
-            iterations: 1000,
-            min_total_matches: 32,
-            seed: 0,
-        }
-    }
-}
 
 /// Normalised 8-point fundamental matrix (Hartley) of ≥ 8 correspondences, rank 2 enforced:
 /// `[x1, y1, 1] · F · [x0, y0, 1]ᵀ = 0`. `None` for fewer than 8 points or a degenerate set.
@@ -146,40 +115,6 @@ pub fn ransac_fundamental(
         }
     }
     Some((f, inl))
-}
-
-/// Keep flags per area: `areas[i]` holds area i's matches, `extra` further matches (global
-/// collection) that support the fit but are not judged. `None` when there are too few matches to
-/// judge (every area kept).
-pub fn consistent_areas(
-    areas: &[&[Correspondence]],
-    extra: &[Correspondence],
-    config: &GeometricFilterConfig,
-) -> Option<Vec<bool>> {
-    let all: Vec<Correspondence> = areas
-        .iter()
-        .flat_map(|a| a.iter().copied())
-        .chain(extra.iter().copied())
-        .collect();
-    if all.len() < config.min_total_matches.max(8) {
-        return None;
-    }
-    let (f, _) = ransac_fundamental(&all, config.threshold_px, config.iterations, config.seed)?;
-    Some(
-        areas
-            .iter()
-            .map(|a| {
-                if a.is_empty() {
-                    return true;
-                }
-                let inl = a
-                    .iter()
-                    .filter(|m| sampson_px(&f, m) < config.threshold_px)
-                    .count();
-                inl as f64 >= config.min_inlier_share * a.len() as f64
-            })
-            .collect(),
-    )
 }
 
 /// Hartley normalisation of side `s`: centroid to the origin, mean distance √2.
@@ -291,7 +226,8 @@ mod tests {
     }
 
     #[test]
-    fn a_wrong_area_is_rejected_and_the_consistent_ones_kept() {
+    fn egam_rejects_a_wrong_area_on_a_two_view_scene() {
+        use crate::egam::{egam, AreaVerdict, EgamConfig};
         let p = TwoViewParams {
             num_matches: 240,
             noise_px: 0.5,
@@ -311,14 +247,11 @@ mod tests {
             .collect();
         let mut areas = good.clone();
         areas.insert(1, &wrong);
-        let keep = consistent_areas(&areas, &[], &GeometricFilterConfig::default()).unwrap();
-        assert_eq!(keep, vec![true, false, true, true]);
-        // Too few matches: no judgement.
-        assert!(consistent_areas(
-            &[&set.matches[..10]],
-            &[],
-            &GeometricFilterConfig::default()
-        )
-        .is_none());
+        let r = egam(&areas, &[], &EgamConfig::default());
+        use AreaVerdict::*;
+        assert_eq!(r.verdicts, vec![Kept, Rejected, Kept, Kept]);
+        // Too few matches: unjudged.
+        let r = egam(&[&set.matches[..10]], &[], &EgamConfig::default());
+        assert_eq!(r.verdicts, vec![Unjudged]);
     }
 }

@@ -8,11 +8,12 @@
 #![warn(missing_docs)]
 
 mod crop;
+pub mod egam;
 pub mod geometric;
 mod merge;
 
 pub use crop::{cut_crop, plan_crop, AreaCrop, CropConfig, CropMode};
-pub use geometric::GeometricFilterConfig;
+pub use egam::{egam, AreaVerdict, EgamConfig, EgamResult};
 pub use merge::grid_nms;
 
 use mesa_core::{BoxF, CoreError, Correspondence, PointMatcher, RgbImage, Size};
@@ -62,10 +63,12 @@ pub struct A2pmConfig {
     /// serialised configuration leaves it out).
     #[serde(default = "default_global_collect_below")]
     pub global_collect_below: f32,
-    /// Geometric area filter ([`geometric`]): drop every match of an area that disagrees with
-    /// the fundamental matrix fitted to all areas' matches. `None` disables it.
+    /// EGAM ([`egam`]): wrong area matches rejected by their epipolar geometry; whenever
+    /// `global_collect_below > 0` the whole images are matched too (whatever the cover, as the
+    /// reference) and their matches collected where they agree with the kept areas. `None`
+    /// disables it.
     #[serde(default)]
-    pub geometric_filter: Option<GeometricFilterConfig>,
+    pub egam: Option<EgamConfig>,
 }
 
 /// The default global-collection threshold: areas covering < 60 % of an image.
@@ -86,7 +89,7 @@ impl Default for A2pmConfig {
             nms_cell_px: 2.0,
             reject_outside_area: false,
             global_collect_below: GLOBAL_COLLECT_BELOW,
-            geometric_filter: None,
+            egam: None,
         }
     }
 }
@@ -134,8 +137,13 @@ pub struct PointMatches {
     pub cover: (f32, f32),
     /// Whole-image matches added by global collection (image frames), when it ran.
     pub global: Option<Vec<Correspondence>>,
-    /// Areas (indices into `per_area`) whose matches the geometric filter dropped.
+    /// Area matches (indices into the input pairs) EGAM rejected as geometrically inconsistent.
     pub rejected_areas: Vec<usize>,
+    /// Area matches (indices into the input pairs) EGAM could not judge (too few matches or
+    /// inliers): their matches are dropped.
+    pub unjudged_areas: Vec<usize>,
+    /// Whole-image matches EGAM collected (0 without EGAM).
+    pub collected: usize,
     /// Area matches (indices into the input pairs) not matched because a crop would be under
     /// [`MIN_CROP_SIDE_PX`] on a side (areas of extreme aspect ratio); the others still are.
     pub skipped_areas: Vec<usize>,
@@ -192,7 +200,7 @@ pub fn match_points_in_areas(
         cover_ratio(&boxes1, image1.size(), COVER_CELL_PX),
     );
     let global = if config.global_collect_below > 0.0
-        && cover.0.min(cover.1) < config.global_collect_below
+        && (config.egam.is_some() || cover.0.min(cover.1) < config.global_collect_below)
     {
         let _span =
             tracing::info_span!("a2pm_global", cover0 = cover.0, cover1 = cover.1).entered();
@@ -217,27 +225,32 @@ pub fn match_points_in_areas(
     } else {
         None
     };
-    let rejected_areas: Vec<usize> = match &config.geometric_filter {
-        Some(filter) => {
-            let _span = tracing::info_span!("a2pm_geometric_filter").entered();
+    let mut rejected_areas = Vec::new();
+    let mut unjudged_areas = Vec::new();
+    let mut collected = 0;
+    let all: Vec<Correspondence> = match &config.egam {
+        Some(egam_config) => {
             let areas: Vec<&[Correspondence]> = per_area
                 .iter()
                 .map(|a| a.correspondences.as_slice())
                 .collect();
-            let extra = global.as_deref().unwrap_or(&[]);
-            geometric::consistent_areas(&areas, extra, filter)
-                .map(|keep| (0..keep.len()).filter(|&i| !keep[i]).collect())
-                .unwrap_or_default()
+            let result = egam::egam(&areas, global.as_deref().unwrap_or(&[]), egam_config);
+            for (a, verdict) in per_area.iter().zip(&result.verdicts) {
+                match verdict {
+                    AreaVerdict::Rejected => rejected_areas.push(a.area_index),
+                    AreaVerdict::Unjudged => unjudged_areas.push(a.area_index),
+                    AreaVerdict::Kept => {}
+                }
+            }
+            collected = result.collected;
+            result.matches
         }
-        None => Vec::new(),
+        None => per_area
+            .iter()
+            .flat_map(|a| a.correspondences.iter().copied())
+            .chain(global.iter().flatten().copied())
+            .collect(),
     };
-    let all: Vec<Correspondence> = per_area
-        .iter()
-        .enumerate()
-        .filter(|(i, _)| !rejected_areas.contains(i))
-        .flat_map(|(_, a)| a.correspondences.iter().copied())
-        .chain(global.iter().flatten().copied())
-        .collect();
     let merged = if config.nms_cell_px > 0.0 {
         grid_nms(&all, config.nms_cell_px)
     } else {
@@ -248,6 +261,8 @@ pub fn match_points_in_areas(
         cover,
         global,
         rejected_areas,
+        unjudged_areas,
+        collected,
         skipped_areas,
         merged,
     })

@@ -195,10 +195,12 @@ pub struct MatchOptions {
           allow_negative_numbers = true,
           value_parser = crate::cmd_crop::unit_interval, help_heading = TUNING)]
     pub wide_global_collect: f32,
-    /// With --points: drop the matches of areas that disagree with the fundamental matrix fitted
-    /// to all areas' matches (geometric area filter).
-    #[arg(long, help_heading = TUNING)]
-    pub geo_filter: bool,
+    /// With --points: EGAM (docs/a2pm.md): reject area matches whose epipolar geometry disagrees
+    /// with the other areas', and collect the whole-image matches that agree with the kept ones
+    /// (whenever --global-collect > 0). `true` or `false`.
+    #[arg(long, default_value_t = mesa::defaults::EGAM, action = clap::ArgAction::Set,
+          help_heading = TUNING)]
+    pub egam: bool,
 }
 
 /// `--gate-coverage`: a finite number in [0, 1].
@@ -271,7 +273,7 @@ impl MatchOptions {
                     .unwrap_or(mesa::defaults::POINT_MATCHER),
                 top_k: self.top_k,
                 global_collect: self.global_collect,
-                geo_filter: self.geo_filter,
+                egam: self.egam,
                 wide_global_collect: self.wide_global_collect,
             }),
         })

@@ -1,11 +1,16 @@
-//! MobileSAM on a 640×480 image, 2 CPU threads: encoder, decoder per 64 points, automatic
-//! generation on a 16×16 grid; the 32×32 grid (SAM's default, ~20–60 s per run) too when
-//! `MESA_SAM_BENCH_FULL=1`. Peak memory: `cargo run -p mesa-sam --release --example
-//! sam_profile`.
+//! MobileSAM, 2 CPU threads (model load outside the timed parts): encoder and decoder per 64
+//! points on a 640×480 image; the default automatic generation (fast mode) on a 640×480 and a
+//! 1296×968 image, through [`SamSegmenter`] as the pipeline runs it (masks mapped to a 640×480
+//! graph frame); the exact 32×32 grid (SAM's default, ~20–60 s per run) too when
+//! `MESA_SAM_BENCH_FULL=1`. Real images instead of the synthetic scenes:
+//! `MESA_SAM_BENCH_IMAGES=a.png,b.jpg`. Peak memory and recall against the exact mode:
+//! `cargo run -p mesa-sam --release --example sam_profile -- IMAGE --compare`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use mesa_core::RgbImage;
-use mesa_sam::{resolve_weights_path, AmgOptions, AutomaticMaskGenerator, MaskOutput, MobileSam};
+use mesa_core::{RgbImage, Size};
+use mesa_sam::{
+    resolve_weights_path, AmgOptions, AutomaticMaskGenerator, MaskOutput, MobileSam, SamSegmenter,
+};
 use tch::{Device, Kind, Tensor};
 
 fn scene(w: u32, h: u32) -> RgbImage {
@@ -49,22 +54,45 @@ fn bench(c: &mut Criterion) {
                 .unwrap()
         })
     });
-    let mut grids = vec![16];
     if std::env::var_os("MESA_SAM_BENCH_FULL").is_some() {
-        grids.push(32);
+        let gen = AutomaticMaskGenerator::new(&sam, AmgOptions::exact());
+        g.bench_function("amg_exact_32x32", |b| b.iter(|| gen.generate(&img).unwrap()));
     }
-    for n in grids {
-        let opts = AmgOptions {
-            points_per_side: n,
-            ..Default::default()
-        };
-        let gen = AutomaticMaskGenerator::new(&sam, opts);
-        g.bench_function(format!("amg_{n}x{n}"), |b| {
-            b.iter(|| gen.generate(&img).unwrap())
+    g.finish();
+    let images: Vec<(String, RgbImage)> = match std::env::var("MESA_SAM_BENCH_IMAGES") {
+        Ok(list) => list
+            .split(',')
+            .map(|p| {
+                let img = mesa_image::load_rgb(std::path::Path::new(p)).expect("bench image");
+                (format!("{}x{}", img.width(), img.height()), img)
+            })
+            .collect(),
+        Err(_) => vec![
+            ("640x480".into(), img),
+            ("1296x968".into(), scene(1296, 968)),
+        ],
+    };
+    let seg = SamSegmenter::new(sam, AmgOptions::default(), Size::new(640, 480));
+    let mut g = c.benchmark_group("sam_segmenter_fast_2threads");
+    g.sample_size(10);
+    for (name, img) in &images {
+        let (masks, stats) = AutomaticMaskGenerator::new(seg.model(), seg.options().clone())
+            .generate_with_stats(img)
+            .unwrap();
+        eprintln!(
+            "{name}: {} prompts, {} masks; encoder {:?}, decoder {:?}, postprocess {:?}, nms {:?}",
+            stats.prompts,
+            masks.len(),
+            stats.encode,
+            stats.decode,
+            stats.postprocess,
+            stats.nms
+        );
+        g.bench_function(format!("segment_{name}"), |b| {
+            b.iter(|| seg.segment(img).unwrap())
         });
     }
     g.finish();
 }
-
 criterion_group!(benches, bench);
 criterion_main!(benches);

@@ -7,19 +7,86 @@
 //! filter runs on the decoder's outputs before any mask is postprocessed (it does not depend on
 //! the masks), and only the masks that pass it are upsampled to the image frame, where the
 //! stability score, the boxes and the NMS are computed exactly as in the reference.
+//!
+//! Two prompt strategies ([`SamMode`]): `exact` prompts every point of the grid (the
+//! reference's masks); `fast` prompts a coarse sub-grid of the same lattice first, then, in
+//! rounds of halving stride, only the lattice points that no mask kept so far covers, under a
+//! prompt budget. Every fast prompt is a point of the exact grid and goes through the same
+//! filters and NMS, so a fast mask is an exact-mode candidate mask, bit for bit.
+
+use std::fmt;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
 
 use mesa_core::{Mask, Masks, PixelBox, RgbImage, Size};
-use tch::{Device, Kind, Tensor};
+use tch::{Device, Tensor};
 
 use crate::decoder::{ImageSide, MaskOutput};
 use crate::sam::{ImageEmbedding, MobileSam, MASK_THRESHOLD};
 use crate::SamError;
 
-/// Options of the automatic mask generator; [`Default`] gives SAM's defaults.
+/// How the automatic generator chooses its point prompts (`exact` or `fast`; serde and
+/// [`FromStr`] take the lowercase names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum SamMode {
+    /// Every point of the `points_per_side²` grid prompts the decoder, as SAM's
+    /// `SamAutomaticMaskGenerator` (the reference's masks; ~1024 decoder prompts).
+    Exact,
+    /// A coarse sub-grid of the same lattice first, then only the lattice points no kept mask
+    /// covers yet, in rounds of halving stride, at most
+    /// [`AmgOptions::fast_max_prompts`] prompts per crop.
+    #[default]
+    Fast,
+}
+
+impl SamMode {
+    /// The lowercase name (`"exact"`, `"fast"`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SamMode::Exact => "exact",
+            SamMode::Fast => "fast",
+        }
+    }
+}
+
+impl fmt::Display for SamMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// A SAM mode name that is neither `exact` nor `fast`.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown SAM mode {0:?} (expected \"exact\" or \"fast\")")]
+pub struct UnknownSamMode(pub String);
+
+impl FromStr for SamMode {
+    type Err = UnknownSamMode;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "exact" => Ok(SamMode::Exact),
+            "fast" => Ok(SamMode::Fast),
+            _ => Err(UnknownSamMode(s.to_string())),
+        }
+    }
+}
+
+/// Options of the automatic mask generator. [`Default`] is the fast mode over SAM's 32×32
+/// lattice with SAM's filters; [`AmgOptions::exact`] is SAM's `SamAutomaticMaskGenerator`
+/// defaults.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AmgOptions {
-    /// Points per side of the prompt grid (32: 1024 points).
+    /// How prompts are chosen ([`SamMode::Fast`]).
+    pub mode: SamMode,
+    /// Points per side of the prompt grid (32: 1024 points); in the fast mode the lattice the
+    /// prompts are taken from.
     pub points_per_side: usize,
+    /// Fast mode: points per side of the first, coarse sub-grid of the lattice (8); rounded to
+    /// a stride of the lattice (`points_per_side / fast_coarse_points_per_side`).
+    pub fast_coarse_points_per_side: usize,
+    /// Fast mode: most decoder prompts per crop (96), coarse grid included.
+    pub fast_max_prompts: usize,
     /// Points per decoder batch (32; SAM uses 64). The result does not depend on it, and
     /// neither do speed or memory much: the decoder works through a batch 4 prompts at a time.
     pub points_per_batch: usize,
@@ -50,7 +117,10 @@ pub struct AmgOptions {
 impl Default for AmgOptions {
     fn default() -> Self {
         Self {
+            mode: SamMode::Fast,
             points_per_side: 32,
+            fast_coarse_points_per_side: 8,
+            fast_max_prompts: 96,
             points_per_batch: 32,
             pred_iou_thresh: 0.88,
             stability_score_thresh: 0.95,
@@ -65,6 +135,66 @@ impl Default for AmgOptions {
         }
     }
 }
+
+impl AmgOptions {
+    /// SAM's `SamAutomaticMaskGenerator` defaults: the exact mode on the 32×32 grid.
+    pub fn exact() -> Self {
+        Self {
+            mode: SamMode::Exact,
+            ..Self::default()
+        }
+    }
+
+    /// The defaults with prompts chosen by `mode`.
+    pub fn for_mode(mode: SamMode) -> Self {
+        Self {
+            mode,
+            ..Self::default()
+        }
+    }
+}
+
+/// Where the time of one [`AutomaticMaskGenerator::generate_with_stats`] call went, and how
+/// many prompts it ran.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct AmgStats {
+    /// Decoder prompts run (all crops).
+    pub prompts: usize,
+    /// Decoder batches run.
+    pub batches: usize,
+    /// Masks that passed the predicted-IoU and stability filters (before NMS).
+    pub candidates: usize,
+    /// Masks returned.
+    pub masks: usize,
+    /// Image encoder (preprocessing included).
+    pub encode: Duration,
+    /// Decoder: transformer, IoU head, upscaling of the prompts passing the IoU filter.
+    pub decode: Duration,
+    /// Upsampling to the image frame, stability scores, boxes, coverage of the fast mode.
+    pub postprocess: Duration,
+    /// NMS within and between crops, masks to image-frame records, small-region removal.
+    pub nms: Duration,
+    /// The whole call.
+    pub total: Duration,
+}
+
+/// Progress of a running generation, given to the callback of
+/// [`AutomaticMaskGenerator::with_progress`] after every decoder batch.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AmgProgress {
+    /// The crop being processed (0: the whole image).
+    pub crop: usize,
+    /// Crops in all.
+    pub crops: usize,
+    /// Prompts run so far in this crop.
+    pub prompts_done: usize,
+    /// Most prompts this crop will run (the grid in the exact mode, the budget in the fast
+    /// mode, which may stop earlier).
+    pub prompts_max: usize,
+}
+
+/// A progress callback ([`AutomaticMaskGenerator::with_progress`]).
+pub type ProgressFn<'a> = dyn Fn(AmgProgress) + Send + Sync + 'a;
 
 /// One generated mask with SAM's record fields.
 #[derive(Debug, Clone, PartialEq)]
@@ -201,8 +331,8 @@ pub fn nms(boxes: &[[f32; 4]], scores: &[f32], thresh: f32) -> Vec<usize> {
 
 /// A mask kept so far, in the frame of its crop.
 struct Candidate {
-    /// Bool mask `(h, w)` of the crop, on the model's device.
-    bits: Tensor,
+    /// The mask in the image frame.
+    mask: Mask,
     /// XYXY box (inclusive) in the crop frame.
     bbox: [u32; 4],
     iou: f32,
@@ -211,16 +341,51 @@ struct Candidate {
 }
 
 /// SAM's automatic mask generator over a [`MobileSam`].
-#[derive(Debug)]
 pub struct AutomaticMaskGenerator<'a> {
     model: &'a MobileSam,
     options: AmgOptions,
+    progress: Option<&'a ProgressFn<'a>>,
+}
+
+impl fmt::Debug for AutomaticMaskGenerator<'_> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("AutomaticMaskGenerator")
+            .field("model", &self.model)
+            .field("options", &self.options)
+            .field("progress", &self.progress.is_some())
+            .finish()
+    }
+}
+
+/// The lattice a crop's prompts come from and the state of the fast mode's coverage.
+struct Lattice {
+    /// Points per side.
+    n: usize,
+    /// Points `(x, y)` in crop pixels, x fastest.
+    points: Vec<[f64; 2]>,
+    /// The image-frame pixel of every point, to read a mask at the points.
+    pixels: Vec<(u32, u32)>,
+    /// Points prompted so far.
+    tried: Vec<bool>,
+    /// Points inside a mask that passed the filters.
+    covered: Vec<bool>,
 }
 
 impl<'a> AutomaticMaskGenerator<'a> {
-    /// A generator with `options` (see [`AmgOptions::default`] for SAM's defaults).
+    /// A generator with `options` (see [`AmgOptions::default`], [`AmgOptions::exact`]).
     pub fn new(model: &'a MobileSam, options: AmgOptions) -> Self {
-        Self { model, options }
+        Self {
+            model,
+            options,
+            progress: None,
+        }
+    }
+
+    /// Calls `progress` after every decoder batch (a tracing event `sam.amg.progress` at
+    /// debug level is emitted either way).
+    pub fn with_progress(mut self, progress: &'a ProgressFn<'a>) -> Self {
+        self.progress = Some(progress);
+        self
     }
 
     /// The options.
@@ -230,32 +395,48 @@ impl<'a> AutomaticMaskGenerator<'a> {
 
     /// Generates the masks of an RGB image, best predicted IoU first (the reference's order).
     pub fn generate(&self, image: &RgbImage) -> Result<Vec<SamMask>, SamError> {
+        Ok(self.generate_with_stats(image)?.0)
+    }
+
+    /// [`AutomaticMaskGenerator::generate`] with the time per stage and the prompt count
+    /// (also logged as one `info` event).
+    pub fn generate_with_stats(
+        &self,
+        image: &RgbImage,
+    ) -> Result<(Vec<SamMask>, AmgStats), SamError> {
+        let start = Instant::now();
+        let mut stats = AmgStats::default();
         let o = &self.options;
         if o.points_per_side == 0 || o.points_per_batch == 0 {
             return Err(SamError::Input(
                 "points_per_side and points_per_batch must be positive".into(),
             ));
         }
+        if o.mode == SamMode::Fast && o.fast_max_prompts == 0 {
+            return Err(SamError::Input("fast_max_prompts must be positive".into()));
+        }
         let (w, h) = (image.width(), image.height());
         if w == 0 || h == 0 {
             return Err(SamError::Input(format!("image of {w}x{h} pixels is empty")));
         }
-        let _span = tracing::info_span!("sam.amg", width = w, height = h).entered();
+        let _span =
+            tracing::info_span!("sam.amg", width = w, height = h, mode = %o.mode).entered();
         let _guard = tch::no_grad_guard();
         let frame = Size::new(w, h);
         let crops = generate_crop_boxes(h, w, o.crop_n_layers, o.crop_overlap_ratio);
         let mut all: Vec<SamMask> = Vec::new();
         let mut crop_areas: Vec<f32> = Vec::new();
-        for &(crop, layer) in &crops {
+        for (k, &(crop, layer)) in crops.iter().enumerate() {
             let n_side = (o.points_per_side as f64
                 / (o.crop_n_points_downscale_factor.max(1) as f64).powi(layer as i32))
                 as usize;
-            let grid = build_point_grid(n_side.max(1));
-            let masks = self.process_crop(image, crop, &grid, frame)?;
+            let masks =
+                self.process_crop(image, crop, n_side.max(1), frame, (k, crops.len()), &mut stats)?;
             let area = ((crop[2] - crop[0]) * (crop[3] - crop[1])) as f32;
             crop_areas.extend(std::iter::repeat_n(area, masks.len()));
             all.extend(masks);
         }
+        let t = Instant::now();
         if crops.len() > 1 {
             let _s = tracing::debug_span!("sam.amg.crop_nms", n = all.len()).entered();
             let boxes: Vec<[f32; 4]> = all.iter().map(|m| xyxy_f32(m.bbox)).collect();
@@ -270,20 +451,40 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 o.box_nms_thresh.max(o.crop_nms_thresh),
             );
         }
-        Ok(all)
+        stats.nms += t.elapsed();
+        stats.masks = all.len();
+        stats.total = start.elapsed();
+        let ms = |d: Duration| d.as_secs_f64() * 1e3;
+        tracing::info!(
+            mode = %o.mode,
+            prompts = stats.prompts,
+            batches = stats.batches,
+            candidates = stats.candidates,
+            masks = stats.masks,
+            "sam: {:.0} ms (encoder {:.0}, decoder {:.0}, postprocess {:.0}, nms {:.0})",
+            ms(stats.total),
+            ms(stats.encode),
+            ms(stats.decode),
+            ms(stats.postprocess),
+            ms(stats.nms)
+        );
+        Ok((all, stats))
     }
 
     fn process_crop(
         &self,
         image: &RgbImage,
         crop: [u32; 4],
-        grid: &[[f64; 2]],
+        n_side: usize,
         frame: Size,
+        (crop_index, crops): (usize, usize),
+        stats: &mut AmgStats,
     ) -> Result<Vec<SamMask>, SamError> {
         let o = &self.options;
         let [x0, y0, x1, y1] = crop;
         let (cw, ch) = ((x1 - x0) as usize, (y1 - y0) as usize);
         let _span = tracing::debug_span!("sam.amg.crop", x0, y0, cw, ch).entered();
+        let t = Instant::now();
         let emb = if (cw, ch) == (image.width() as usize, image.height() as usize) {
             self.model.encode(image)?
         } else {
@@ -297,35 +498,100 @@ impl<'a> AutomaticMaskGenerator<'a> {
             }
             self.model.encode_raw(&raw, cw, ch)?
         };
-        let points: Vec<[f64; 2]> = grid
+        stats.encode += t.elapsed();
+        let points: Vec<[f64; 2]> = build_point_grid(n_side)
             .iter()
             .map(|p| [p[0] * cw as f64, p[1] * ch as f64])
             .collect();
         let side = self.model.decoder_side(&emb)?;
         let mut cands = Vec::new();
-        for batch in points.chunks(o.points_per_batch) {
-            self.process_batch(&emb, &side, batch, crop, frame, &mut cands)?;
+        let max = match o.mode {
+            SamMode::Exact => points.len(),
+            SamMode::Fast => o.fast_max_prompts.min(points.len()),
+        };
+        let mut done = 0usize;
+        let mut run = |batch: &[[f64; 2]],
+                       cands: &mut Vec<Candidate>,
+                       stats: &mut AmgStats|
+         -> Result<(), SamError> {
+            self.process_batch(&emb, &side, batch, crop, frame, cands, stats)?;
+            done += batch.len();
+            stats.prompts += batch.len();
+            stats.batches += 1;
+            let p = AmgProgress {
+                crop: crop_index,
+                crops,
+                prompts_done: done,
+                prompts_max: max,
+            };
+            tracing::debug!(
+                crop = crop_index,
+                prompts_done = done,
+                prompts_max = max,
+                "sam.amg.progress"
+            );
+            if let Some(f) = self.progress {
+                f(p);
+            }
+            Ok(())
+        };
+        match o.mode {
+            SamMode::Exact => {
+                for batch in points.chunks(o.points_per_batch) {
+                    run(batch, &mut cands, stats)?;
+                }
+            }
+            SamMode::Fast => {
+                let mut lattice = Lattice::new(n_side, points, crop);
+                let mut budget = max;
+                let mut stride = (n_side / o.fast_coarse_points_per_side.max(1)).max(1);
+                loop {
+                    let picks = lattice.uncovered(stride, budget);
+                    for batch in picks.chunks(o.points_per_batch) {
+                        let pts: Vec<[f64; 2]> =
+                            batch.iter().map(|&i| lattice.points[i]).collect();
+                        let before = cands.len();
+                        run(&pts, &mut cands, stats)?;
+                        let t = Instant::now();
+                        for &i in batch {
+                            lattice.tried[i] = true;
+                        }
+                        // Each prompt's smallest kept mask marks its points covered: its
+                        // larger masks hold objects a point inside them may split further.
+                        let new = &cands[before..];
+                        for (k, c) in new.iter().enumerate() {
+                            let finest = new
+                                .iter()
+                                .filter(|o| o.point == c.point)
+                                .all(|o| o.mask.pixel_count() >= c.mask.pixel_count());
+                            let first = !new[..k].iter().any(|o| {
+                                o.point == c.point && o.mask.pixel_count() == c.mask.pixel_count()
+                            });
+                            if finest && first {
+                                lattice.cover(&c.mask);
+                            }
+                        }
+                        stats.postprocess += t.elapsed();
+                    }
+                    budget -= picks.len();
+                    if budget == 0 || stride == 1 {
+                        break;
+                    }
+                    stride /= 2;
+                }
+            }
         }
+        stats.candidates += cands.len();
+        let t = Instant::now();
         let _s = tracing::debug_span!("sam.amg.nms", n = cands.len()).entered();
         let boxes: Vec<[f32; 4]> = cands.iter().map(|c| c.bbox.map(|v| v as f32)).collect();
         let scores: Vec<f32> = cands.iter().map(|c| c.iou).collect();
         let keep = nms(&boxes, &scores, o.box_nms_thresh);
         let mut cands: Vec<Option<Candidate>> = cands.into_iter().map(Some).collect();
-        let crop_px = PixelBox { x0, y0, x1, y1 };
         let mut out = Vec::with_capacity(keep.len());
         for i in keep {
             let Some(c) = cands[i].take() else { continue };
-            let bits: Vec<bool> = Vec::<u8>::try_from(
-                c.bits
-                    .f_to_device(Device::Cpu)?
-                    .f_to_kind(Kind::Uint8)?
-                    .f_reshape([-1])?,
-            )?
-            .into_iter()
-            .map(|v| v != 0)
-            .collect();
-            let mask = Mask::from_box_bits(frame, crop_px, bits)
-                .map_err(|e| SamError::Input(format!("mask buffer: {e}")))?;
+            let mask = c.mask;
             let b = c.bbox;
             out.push(SamMask {
                 area: mask.pixel_count(),
@@ -337,9 +603,11 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 crop_box: [x0, y0, x1 - x0, y1 - y0],
             });
         }
+        stats.nms += t.elapsed();
         Ok(out)
     }
 
+    #[allow(clippy::too_many_arguments)]
     fn process_batch(
         &self,
         emb: &ImageEmbedding,
@@ -348,6 +616,7 @@ impl<'a> AutomaticMaskGenerator<'a> {
         crop: [u32; 4],
         frame: Size,
         out: &mut Vec<Candidate>,
+        stats: &mut AmgStats,
     ) -> Result<(), SamError> {
         let o = &self.options;
         let _span = tracing::debug_span!("sam.amg.batch", n = points.len()).entered();
@@ -364,6 +633,7 @@ impl<'a> AutomaticMaskGenerator<'a> {
         } else {
             f32::NEG_INFINITY
         };
+        let t = Instant::now();
         let (low, iou, kept_prompts) = {
             let _s = tracing::debug_span!("sam.amg.decode").entered();
             self.model.decode_filtered_with(
@@ -375,6 +645,8 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 Some(thresh),
             )?
         };
+        stats.decode += t.elapsed();
+        let t = Instant::now();
         let per = iou.size()[1] as usize;
         let low = low.f_flatten(0, 1)?;
         let iou: Vec<f32> = Vec::<f32>::try_from(iou.f_flatten(0, 1)?.f_to_device(Device::Cpu)?)?;
@@ -389,47 +661,40 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 }
             }
         }
-        if keep.is_empty() {
-            return Ok(());
+        if !keep.is_empty() {
+            let _s = tracing::debug_span!("sam.amg.postprocess", n = keep.len()).entered();
+            self.postprocess_kept(emb, &low, &iou, &keep, per, points, crop, frame, out)?;
         }
-        let _s = tracing::debug_span!("sam.amg.postprocess", n = keep.len()).entered();
+        stats.postprocess += t.elapsed();
+        Ok(())
+    }
+
+    /// Upsamples the masks `keep` (rows of `low`, indices into the flattened prompt × mask
+    /// IoUs) to the crop frame and keeps those passing the stability and crop-edge filters.
+    #[allow(clippy::too_many_arguments)]
+    fn postprocess_kept(
+        &self,
+        emb: &ImageEmbedding,
+        low: &Tensor,
+        iou: &[f32],
+        keep: &[(usize, usize)],
+        per: usize,
+        points: &[[f64; 2]],
+        crop: [u32; 4],
+        frame: Size,
+        out: &mut Vec<Candidate>,
+    ) -> Result<(), SamError> {
+        let o = &self.options;
         let dev = low.device();
-        let off = o.stability_score_offset;
         let taps = crate::preprocess::PostprocessTaps::new(&emb.frame, low.size()[2], dev)?;
+        let [cx0, cy0, _, _] = crop;
         for chunk in keep.chunks(o.upsample_chunk.max(1)) {
             let idx: Vec<i64> = chunk.iter().map(|&(r, _)| r as i64).collect();
             let idx_t = Tensor::f_from_slice(&idx)?.f_to_device(dev)?;
             let sel = low.f_index_select(0, &idx_t)?;
-            let logits = taps.apply(&sel)?;
-            let inter = logits.f_gt(MASK_THRESHOLD + off)?.f_sum_dim_intlist(
-                [1i64, 2].as_slice(),
-                false,
-                Kind::Int64,
-            )?;
-            let union = logits.f_gt(MASK_THRESHOLD - off)?.f_sum_dim_intlist(
-                [1i64, 2].as_slice(),
-                false,
-                Kind::Int64,
-            )?;
-            let inter = Vec::<i64>::try_from(inter.f_to_device(Device::Cpu)?)?;
-            let union = Vec::<i64>::try_from(union.f_to_device(Device::Cpu)?)?;
-            let bin = logits.f_gt(MASK_THRESHOLD)?;
-            let rows = Vec::<u8>::try_from(
-                bin.f_any_dims([2i64].as_slice(), false)?
-                    .f_to_device(Device::Cpu)?
-                    .f_to_kind(Kind::Uint8)?
-                    .f_reshape([-1])?,
-            )?;
-            let cols = Vec::<u8>::try_from(
-                bin.f_any_dims([1i64].as_slice(), false)?
-                    .f_to_device(Device::Cpu)?
-                    .f_to_kind(Kind::Uint8)?
-                    .f_reshape([-1])?,
-            )?;
-            let bs = bin.size();
-            let (h, w) = (bs[1] as usize, bs[2] as usize);
-            for (k, &(_, i)) in chunk.iter().enumerate() {
-                let stab = inter[k] as f32 / union[k] as f32;
+            let masks = taps.threshold(&sel, MASK_THRESHOLD, o.stability_score_offset)?;
+            for (m, &(_, i)) in masks.into_iter().zip(chunk) {
+                let stab = m.above_hi as f32 / m.above_lo as f32;
                 // NaN (an empty mask at both thresholds) fails, as in the reference.
                 let stable = stab
                     .partial_cmp(&o.stability_score_thresh)
@@ -437,12 +702,25 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 if o.stability_score_thresh > 0.0 && !stable {
                     continue;
                 }
-                let bbox = box_from_profiles(&rows[k * h..(k + 1) * h], &cols[k * w..(k + 1) * w]);
+                let bbox = m.bbox.unwrap_or([0, 0, 0, 0]);
                 if near_crop_edge(bbox, crop, frame) {
                     continue;
                 }
+                let mask = match m.bbox {
+                    Some([bx0, by0, bx1, by1]) => {
+                        let px = PixelBox {
+                            x0: bx0 + cx0,
+                            y0: by0 + cy0,
+                            x1: bx1 + 1 + cx0,
+                            y1: by1 + 1 + cy0,
+                        };
+                        Mask::from_box_bits(frame, px, m.bits)
+                            .map_err(|e| SamError::Input(format!("mask buffer: {e}")))?
+                    }
+                    None => Mask::empty(frame),
+                };
                 out.push(Candidate {
-                    bits: bin.f_get(k as i64)?,
+                    mask,
                     bbox,
                     iou: iou[i],
                     stability: stab,
@@ -454,18 +732,52 @@ impl<'a> AutomaticMaskGenerator<'a> {
     }
 }
 
-/// `batched_mask_to_box` from the row and column occupancy of one mask: XYXY with inclusive
-/// ends, `[0, 0, 0, 0]` when empty.
-fn box_from_profiles(rows: &[u8], cols: &[u8]) -> [u32; 4] {
-    let top = rows.iter().position(|&v| v != 0);
-    let left = cols.iter().position(|&v| v != 0);
-    match (top, left) {
-        (Some(t), Some(l)) => {
-            let b = rows.iter().rposition(|&v| v != 0).unwrap_or(t);
-            let r = cols.iter().rposition(|&v| v != 0).unwrap_or(l);
-            [l as u32, t as u32, r as u32, b as u32]
+impl Lattice {
+    /// The lattice of `n × n` `points` (crop pixels) over `crop` (`[x0, y0, x1, y1]` in the
+    /// image frame), nothing tried.
+    fn new(n: usize, points: Vec<[f64; 2]>, crop: [u32; 4]) -> Self {
+        let [x0, y0, x1, y1] = crop;
+        let pixels = points
+            .iter()
+            .map(|p| {
+                let x = (p[0].floor().max(0.0) as u32).min((x1 - x0).saturating_sub(1));
+                let y = (p[1].floor().max(0.0) as u32).min((y1 - y0).saturating_sub(1));
+                (x + x0, y + y0)
+            })
+            .collect();
+        let len = points.len();
+        Self {
+            n,
+            points,
+            pixels,
+            tried: vec![false; len],
+            covered: vec![false; len],
         }
-        _ => [0, 0, 0, 0],
+    }
+
+    /// Marks the points inside `mask` (image frame) as covered.
+    fn cover(&mut self, mask: &Mask) {
+        for (c, &(x, y)) in self.covered.iter_mut().zip(&self.pixels) {
+            *c |= mask.get(x, y);
+        }
+    }
+
+    /// Indices of the points of the sub-grid of `stride` (rows and columns `stride / 2`,
+    /// `stride / 2 + stride`, …) that are neither tried nor covered, at most `budget`, evenly
+    /// thinned when there are more.
+    fn uncovered(&self, stride: usize, budget: usize) -> Vec<usize> {
+        let n = self.n;
+        let start = stride / 2;
+        let mut picks: Vec<usize> = (start..n)
+            .step_by(stride)
+            .flat_map(|r| (start..n).step_by(stride).map(move |c| r * n + c))
+            .filter(|&i| !self.tried[i] && !self.covered[i])
+            .collect();
+        if picks.len() > budget {
+            let len = picks.len();
+            picks = (0..budget).map(|k| picks[k * len / budget]).collect();
+        }
+        picks
     }
 }
 
@@ -610,6 +922,59 @@ fn postprocess_small_regions(masks: Vec<SamMask>, min_area: u64, thresh: f32) ->
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn sam_mode_parses_and_prints_lowercase() {
+        assert_eq!("exact".parse::<SamMode>(), Ok(SamMode::Exact));
+        assert_eq!(" Fast ".parse::<SamMode>(), Ok(SamMode::Fast));
+        assert_eq!(
+            "grid".parse::<SamMode>(),
+            Err(UnknownSamMode("grid".into()))
+        );
+        assert!(UnknownSamMode("grid".into()).to_string().contains("exact"));
+        for m in [SamMode::Exact, SamMode::Fast] {
+            assert_eq!(m.to_string().parse::<SamMode>(), Ok(m));
+            let json = serde_json::to_string(&m).unwrap();
+            assert_eq!(json, format!("\"{m}\""));
+            assert_eq!(serde_json::from_str::<SamMode>(&json).unwrap(), m);
+        }
+        assert_eq!(SamMode::default(), SamMode::Fast);
+        assert_eq!(AmgOptions::default().mode, SamMode::Fast);
+        assert_eq!(AmgOptions::exact().mode, SamMode::Exact);
+        assert_eq!(AmgOptions::for_mode(SamMode::Exact), AmgOptions::exact());
+    }
+
+    fn lattice(n: usize, px: usize) -> Lattice {
+        let points = build_point_grid(n)
+            .iter()
+            .map(|p| [p[0] * px as f64, p[1] * px as f64])
+            .collect();
+        Lattice::new(n, points, [0, 0, px as u32, px as u32])
+    }
+
+    #[test]
+    fn the_fast_lattice_refines_where_nothing_is_covered() {
+        let mut l = lattice(8, 80);
+        // Stride 4: rows and columns 2 and 6.
+        assert_eq!(l.uncovered(4, 100), vec![18, 22, 50, 54]);
+        for i in [18, 22, 50, 54] {
+            l.tried[i] = true;
+        }
+        // A mask over the left half (x < 40) of the 80×80 crop covers lattice columns 0–3.
+        let frame = Size::new(80, 80);
+        let left = Mask::from_fn(frame, PixelBox { x0: 0, y0: 0, x1: 80, y1: 80 }, |x, _| x < 40);
+        l.cover(&left);
+        assert!(l.covered[0] && l.covered[3] && !l.covered[4]);
+        // Stride 2: rows and columns 1, 3, 5, 7, right half only.
+        let picks = l.uncovered(2, 100);
+        assert_eq!(picks.len(), 8);
+        assert!(picks.iter().all(|&i| i % 8 >= 4 && (i % 8) % 2 == 1));
+        // Stride 1: untried, uncovered points of the right half; a budget thins them evenly.
+        assert_eq!(l.uncovered(1, 100).len(), 32 - 2);
+        let few = l.uncovered(1, 5);
+        assert_eq!(few.len(), 5);
+        assert!(few[0] < 8 && few[4] >= 40, "{few:?}");
+    }
 
     #[test]
     fn grid_matches_numpy() {

@@ -27,7 +27,10 @@ pub mod sam;
 pub mod segmenter;
 pub mod weights;
 
-pub use amg::{to_masks, AmgOptions, AutomaticMaskGenerator, SamMask};
+pub use amg::{
+    to_masks, AmgOptions, AmgProgress, AmgStats, AutomaticMaskGenerator, ProgressFn, SamMask, SamMode,
+    UnknownSamMode,
+};
 pub use decoder::MaskOutput;
 pub use error::SamError;
 pub use preprocess::{InputFrame, ResizeMode};

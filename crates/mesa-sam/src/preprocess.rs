@@ -369,22 +369,9 @@ impl PostprocessTaps {
 
     /// Low-resolution logits `(..., low, low)` → `(..., H, W)`.
     pub fn apply(&self, low_res: &Tensor) -> Result<Tensor, SamError> {
-        let x = low_res.f_to_kind(Kind::Float)?;
-        let nd = x.dim() as i64;
+        let nd = low_res.dim() as i64;
         let (oh, ow) = self.out;
-        // Columns first (on the smaller low-resolution rows), then rows.
-        let mut y: Option<Tensor> = None;
-        for (idx, w) in &self.cols {
-            let g = x.f_index_select(nd - 1, idx)?.f_mul(w)?;
-            y = Some(match y {
-                None => g,
-                Some(mut acc) => {
-                    let _ = acc.f_add_(&g)?;
-                    acc
-                }
-            });
-        }
-        let y = y.ok_or_else(|| SamError::Input("no interpolation taps".into()))?;
+        let y = self.columns(low_res)?;
         let mut z: Option<Tensor> = None;
         for (idx, w) in &self.rows {
             let g = y.f_index_select(nd - 2, idx)?.f_mul(&w.f_view([oh, 1])?)?;
@@ -400,6 +387,142 @@ impl PostprocessTaps {
         debug_assert_eq!(z.size()[nd as usize - 1], ow);
         Ok(z)
     }
+
+    /// The column pass of [`PostprocessTaps::apply`]: `(..., low, low)` → `(..., low, W)`.
+    fn columns(&self, low_res: &Tensor) -> Result<Tensor, SamError> {
+        let x = low_res.f_to_kind(Kind::Float)?;
+        let nd = x.dim() as i64;
+        // Columns first (on the smaller low-resolution rows), then rows.
+        let mut y: Option<Tensor> = None;
+        for (idx, w) in &self.cols {
+            let g = x.f_index_select(nd - 1, idx)?.f_mul(w)?;
+            y = Some(match y {
+                None => g,
+                Some(mut acc) => {
+                    let _ = acc.f_add_(&g)?;
+                    acc
+                }
+            });
+        }
+        y.ok_or_else(|| SamError::Input("no interpolation taps".into()))
+    }
+
+    /// [`PostprocessTaps::apply`] of low-resolution logits `(K, low, low)` thresholded per
+    /// mask without keeping the upsampled logits: for each mask the pixels above
+    /// `threshold + offset` and `threshold - offset` (the stability score's counts) and the
+    /// mask `logits > threshold` as bits of its box. The row pass runs here on the CPU with the
+    /// same float operations in the same order as `apply`, so the counts and bits are those of
+    /// thresholding `apply`'s logits (as f32, like the tensor comparison), without its
+    /// `(K, H, W)` temporaries.
+    pub fn threshold(
+        &self,
+        low_res: &Tensor,
+        threshold: f64,
+        offset: f64,
+    ) -> Result<Vec<ThresholdedMask>, SamError> {
+        let s = low_res.size();
+        if s.len() != 3 {
+            return Err(SamError::Input(format!(
+                "mask logits must be (K, n, n), got {s:?}"
+            )));
+        }
+        let (k, low) = (s[0] as usize, s[1] as usize);
+        let (oh, ow) = (self.out.0 as usize, self.out.1 as usize);
+        let y = Vec::<f32>::try_from(
+            self.columns(low_res)?
+                .f_to_device(Device::Cpu)?
+                .f_contiguous()?
+                .f_reshape([-1])?,
+        )?;
+        let taps: Vec<(Vec<i64>, Vec<f32>)> = self
+            .rows
+            .iter()
+            .map(|(i, w)| {
+                Ok((
+                    Vec::<i64>::try_from(i.f_to_device(Device::Cpu)?)?,
+                    Vec::<f32>::try_from(w.f_to_device(Device::Cpu)?)?,
+                ))
+            })
+            .collect::<Result<_, SamError>>()?;
+        let (hi, lo, mid) = (
+            (threshold + offset) as f32,
+            (threshold - offset) as f32,
+            threshold as f32,
+        );
+        let mut out = Vec::with_capacity(k);
+        let mut acc = vec![0f32; ow];
+        let mut bits = vec![false; oh * ow];
+        for m in 0..k {
+            let plane = &y[m * low * ow..(m + 1) * low * ow];
+            let (mut above_hi, mut above_lo) = (0u64, 0u64);
+            let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0usize, 0usize);
+            for r in 0..oh {
+                for (t, (idx, w)) in taps.iter().enumerate() {
+                    let src = &plane[idx[r] as usize * ow..(idx[r] as usize + 1) * ow];
+                    let wr = w[r];
+                    if t == 0 {
+                        for (a, &v) in acc.iter_mut().zip(src) {
+                            *a = v * wr;
+                        }
+                    } else {
+                        for (a, &v) in acc.iter_mut().zip(src) {
+                            *a += v * wr;
+                        }
+                    }
+                }
+                let row = &mut bits[r * ow..(r + 1) * ow];
+                let (mut first, mut last) = (usize::MAX, 0usize);
+                for (c, (&v, b)) in acc.iter().zip(row.iter_mut()).enumerate() {
+                    above_hi += u64::from(v > hi);
+                    above_lo += u64::from(v > lo);
+                    *b = v > mid;
+                    if *b {
+                        first = first.min(c);
+                        last = c;
+                    }
+                }
+                if first != usize::MAX {
+                    x0 = x0.min(first);
+                    x1 = x1.max(last);
+                    y0 = y0.min(r);
+                    y1 = r;
+                }
+            }
+            let bbox = (x0 != usize::MAX).then_some([x0 as u32, y0 as u32, x1 as u32, y1 as u32]);
+            let box_bits = match bbox {
+                Some([bx0, by0, bx1, by1]) => {
+                    let (bx0, bx1) = (bx0 as usize, bx1 as usize + 1);
+                    let mut v = Vec::with_capacity((bx1 - bx0) * (by1 - by0 + 1) as usize);
+                    for r in by0 as usize..=by1 as usize {
+                        v.extend_from_slice(&bits[r * ow + bx0..r * ow + bx1]);
+                    }
+                    v
+                }
+                None => Vec::new(),
+            };
+            out.push(ThresholdedMask {
+                above_hi,
+                above_lo,
+                bbox,
+                bits: box_bits,
+            });
+        }
+        Ok(out)
+    }
+}
+
+/// One mask of [`PostprocessTaps::threshold`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct ThresholdedMask {
+    /// Pixels with logits above `threshold + offset`.
+    pub above_hi: u64,
+    /// Pixels with logits above `threshold - offset`.
+    pub above_lo: u64,
+    /// The box `[x0, y0, x1, y1]` (inclusive ends) of the pixels above `threshold`, `None`
+    /// when there are none.
+    pub bbox: Option<[u32; 4]>,
+    /// Those pixels, row-major over the box.
+    pub bits: Vec<bool>,
 }
 
 /// `Sam.postprocess_masks`: low-resolution logits `(B, M, 256, 256)` → bilinear to 1024²,
@@ -454,5 +577,44 @@ mod tests {
             .upsample_bilinear2d([37, 61], false, None::<f64>, None::<f64>);
         let err = (&fast - &slow).abs().max().double_value(&[]);
         assert!(err < 1e-4, "{err}");
+    }
+
+    #[test]
+    fn thresholding_equals_thresholding_the_upsampled_logits() {
+        for (h, w) in [(37, 61), (480, 640), (968, 1296)] {
+            let frame = InputFrame::new(h, w);
+            let low = Tensor::randn([3, 256, 256], (Kind::Float, Device::Cpu)) * 3.0;
+            // A mask with no pixel above 0.
+            let _ = low.get(2).fill_(-5.0);
+            let taps = PostprocessTaps::new(&frame, 256, Device::Cpu).unwrap();
+            let logits = taps.apply(&low).unwrap();
+            let got = taps.threshold(&low, 0.0, 1.0).unwrap();
+            assert_eq!(got.len(), 3);
+            for (k, g) in got.iter().enumerate() {
+                let l = logits.get(k as i64);
+                let count = |t: f64| l.gt(t).sum(Kind::Int64).int64_value(&[]) as u64;
+                assert_eq!((g.above_hi, g.above_lo), (count(1.0), count(-1.0)));
+                let full: Vec<bool> = Vec::<u8>::try_from(l.gt(0.0).to_kind(Kind::Uint8).reshape([-1]))
+                    .unwrap()
+                    .into_iter()
+                    .map(|v| v != 0)
+                    .collect();
+                match g.bbox {
+                    None => assert!(full.iter().all(|&b| !b)),
+                    Some([x0, y0, x1, y1]) => {
+                        let (x0, y0, x1, y1) = (x0 as usize, y0 as usize, x1 as usize, y1 as usize);
+                        let mut want = Vec::new();
+                        for r in y0..=y1 {
+                            want.extend_from_slice(&full[r * w as usize + x0..=r * w as usize + x1]);
+                        }
+                        assert_eq!(g.bits, want, "{h}x{w} mask {k}");
+                        assert_eq!(
+                            full.iter().filter(|&&b| b).count(),
+                            want.iter().filter(|&&b| b).count()
+                        );
+                    }
+                }
+            }
+        }
     }
 }

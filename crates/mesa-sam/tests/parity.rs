@@ -49,7 +49,7 @@ fn automatic_masks_match_the_reference() {
     let img = common::image_of(&v);
     let opts = AmgOptions {
         points_per_side: 8,
-        ..Default::default()
+        ..AmgOptions::exact()
     };
     let got = AutomaticMaskGenerator::new(&sam, opts)
         .generate(&img)

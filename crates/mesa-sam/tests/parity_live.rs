@@ -79,10 +79,50 @@ fn live_python_parity() {
 
     let opts = AmgOptions {
         points_per_side: 8,
-        ..Default::default()
+        ..AmgOptions::exact()
     };
     let got = AutomaticMaskGenerator::new(&sam, opts)
         .generate(&img)
         .unwrap();
     common::compare_amg(&got, &v, 0.95);
+}
+
+/// The exact mode against a reference file made beforehand (the reference needs ~6 min per
+/// image for the 32×32 grid on two cores):
+/// `MESA_SAM_REFERENCE=ref.safetensors [MESA_SAM_REFERENCE_IMAGE=image.jpg]`, the file
+/// written by `tools/sam_reference.py --image IMAGE --out ref.safetensors --embed-channels 8
+/// --no-low-res --points-per-side 32`. At least 95 % of the reference's masks must be matched
+/// one-to-one at IoU ≥ 0.9. With `MESA_SAM_REFERENCE_IMAGE` the image is decoded here
+/// (mesa-image) and must equal the reference's pixels. Skipped loudly without the variable.
+#[test]
+fn exact_mode_matches_a_reference_file() {
+    let Some(path) = std::env::var_os("MESA_SAM_REFERENCE") else {
+        eprintln!("SKIPPED: set MESA_SAM_REFERENCE to a 32x32-grid file of tools/sam_reference.py");
+        return;
+    };
+    let Some(sam) = common::sam_or_skip() else {
+        return;
+    };
+    let v = common::read_tensors(Path::new(&path));
+    let img = common::image_of(&v);
+    if let Some(p) = std::env::var_os("MESA_SAM_REFERENCE_IMAGE") {
+        assert_eq!(load_rgb(Path::new(&p)), img, "mesa-image decodes other pixels");
+    }
+    let got = AutomaticMaskGenerator::new(&sam, AmgOptions::exact())
+        .generate(&img)
+        .unwrap();
+    let ious = common::match_masks(&common::our_amg(&got), &common::reference_amg(&v));
+    let matched = ious.iter().filter(|&&i| i >= 0.9).count();
+    eprintln!(
+        "{}x{}: ours {} masks, reference {}; matched at IoU >= 0.9: {matched}",
+        img.width(),
+        img.height(),
+        got.len(),
+        ious.len()
+    );
+    assert!(
+        matched as f64 >= 0.95 * ious.len() as f64,
+        "only {matched} of {} reference masks matched",
+        ious.len()
+    );
 }

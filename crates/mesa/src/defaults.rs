@@ -30,6 +30,10 @@ pub const EVIDENCE_TOP_K: u32 = 2048;
 /// than this share of either image (`docs/a2pm.md`, "Global match collection").
 pub const GLOBAL_COLLECT_BELOW: f32 = mesa_a2pm::GLOBAL_COLLECT_BELOW;
 
+/// A2PM: EGAM, geometric area matching (`docs/a2pm.md`, "EGAM"): off until the ablation says
+/// otherwise.
+pub const EGAM: bool = false;
+
 /// `auto`'s wide attempt: the level of its source areas (level 0 smallest; the first attempt
 /// keeps the preset's). Small areas seen tens of degrees apart rarely have a counterpart whose
 /// box overlaps theirs well.

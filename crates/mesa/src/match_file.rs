@@ -157,8 +157,14 @@ pub struct PointsInfo {
     pub global_matches: usize,
     /// Matches found inside areas, before merging.
     pub area_matches: usize,
-    /// Area matches whose point matches the geometric filter dropped (indices into `matches`).
+    /// Area matches EGAM rejected as geometrically inconsistent (indices into `matches`).
     pub rejected_areas: Vec<usize>,
+    /// Area matches EGAM could not judge, too few point matches (indices into `matches`).
+    #[serde(default)]
+    pub unjudged_areas: Vec<usize>,
+    /// Whole-image matches EGAM collected (0 without EGAM).
+    #[serde(default)]
+    pub collected_matches: usize,
     /// Area matches not point-matched because a crop would be under 32 px on a side (indices
     /// into `matches`).
     pub skipped_areas: Vec<usize>,

@@ -239,9 +239,9 @@ pub struct PointOptions {
     /// Also match the whole images when the matched areas cover less than this share of either
     /// image (0 = never).
     pub global_collect: f32,
-    /// Drop the matches of areas that disagree with the fundamental matrix fitted to all areas'
-    /// matches.
-    pub geo_filter: bool,
+    /// EGAM (`mesa_a2pm::egam`): reject area matches whose epipolar geometry disagrees with the
+    /// other areas', and collect the whole-image matches that agree with the kept ones.
+    pub egam: bool,
     /// `auto`: the global-collection threshold of pairs that its second (wide-baseline) attempt
     /// answers, in place of `global_collect` (default 1: always match the whole images too).
     pub wide_global_collect: f32,
@@ -260,7 +260,7 @@ impl Default for PointOptions {
             matcher: crate::defaults::POINT_MATCHER,
             top_k: crate::defaults::POINT_TOP_K,
             global_collect: crate::defaults::GLOBAL_COLLECT_BELOW,
-            geo_filter: false,
+            egam: crate::defaults::EGAM,
             wide_global_collect: crate::defaults::WIDE_GLOBAL_COLLECT,
         }
     }

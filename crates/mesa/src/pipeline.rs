@@ -80,6 +80,8 @@ impl PairMatches {
                     .map(|a| a.correspondences.len())
                     .sum(),
                 rejected_areas: points.rejected_areas.clone(),
+                unjudged_areas: points.unjudged_areas.clone(),
+                collected_matches: points.collected,
                 skipped_areas: points.skipped_areas.clone(),
             });
         }
@@ -279,7 +281,7 @@ impl Pipeline {
                 let started = Instant::now();
                 let config = A2pmConfig {
                     global_collect_below: options.global_collect_for(answered_by_wide_attempt),
-                    geometric_filter: options.geo_filter.then(Default::default),
+                    egam: options.egam.then(Default::default),
                     ..A2pmConfig::default()
                 };
                 let mut matcher = matcher.try_borrow_mut().map_err(|_| MesaError::Busy)?;

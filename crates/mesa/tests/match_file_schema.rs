@@ -168,6 +168,8 @@ fn full() -> MatchFile {
         global_matches: 0,
         area_matches: 1,
         rejected_areas: vec![],
+        unjudged_areas: vec![1],
+        collected_matches: 12,
         skipped_areas: vec![0],
     });
     f.batch_key = Some("0123456789abcdef".into());

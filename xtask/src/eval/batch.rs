@@ -197,6 +197,10 @@ pub(super) fn run_backend(
                     y1: c[3],
                     score: c[4],
                 })
+                .map(|c| match &item.eval_frame {
+                    Some(frame) => frame.eval_from_image(c),
+                    None => c,
+                })
                 .collect();
             run.points.push(points::point_metrics(
                 &item.name,
@@ -222,6 +226,7 @@ mod tests {
             masks: masks.map(|(a, b)| (a.into(), b.into())),
             gt: None,
             pose: None,
+            eval_frame: None,
         }
     }
 

@@ -103,8 +103,15 @@ pub struct Args {
     /// Evaluate on images resized to WxH (e.g. 640x480, the ScanNet-1500 protocol): pose-only
     /// sets get resized copies under `<out>/<set>/resized/` and scaled intrinsics; sets with
     /// dense GT (homography, depth, synthetic) are refused unless already that size.
-    #[arg(long, value_parser = resize::parse_image_size)]
+    #[arg(long, value_parser = resize::parse_image_size, conflicts_with = "eval_size")]
     pub image_size: Option<Size>,
+    /// Evaluate poses in a WxH frame (the authors' A2PM protocol, e.g. 640x480 for ScanNet):
+    /// MESA sees the original images (areas in its graph frame, crops cut from the originals)
+    /// and its correspondences and the intrinsics are scaled to WxH before the pose; the plain
+    /// matchers run on WxH copies (the ScanNet-1500 protocol). Pose-only sets only, as
+    /// --image-size.
+    #[arg(long, value_parser = resize::parse_image_size)]
+    pub eval_size: Option<Size>,
     /// Extra arguments for `mesa batch` (after `--`).
     #[arg(last = true)]
     pub mesa_args: Vec<String>,
@@ -122,8 +129,10 @@ pub(super) struct EvalItem {
     masks: Option<(PathBuf, PathBuf)>,
     /// Dense GT (area metrics, MMA); `None` for pose-only sets (ScanNet without depth).
     gt: Option<Box<dyn GtGeometry>>,
-    /// Pose GT (pose AUC).
+    /// Pose GT (pose AUC), in the evaluation frame.
     pose: Option<PoseGt>,
+    /// `--eval-size`: the evaluation frame of this pair (else the image frames).
+    eval_frame: Option<resize::EvalFrame>,
 }
 
 impl EvalItem {
@@ -138,6 +147,7 @@ impl EvalItem {
             masks,
             gt,
             pose,
+            eval_frame: None,
         })
     }
 }
@@ -254,10 +264,19 @@ fn set_items(args: &Args, set: &str, out: &Path) -> Result<Option<Vec<EvalItem>>
     if let (Some(dir), false) = (&args.masks, synthetic) {
         sets::attach_masks(&mut items, dir, &base);
     }
-    if let Some(size) = args.image_size {
-        match resize::resize_items(&mut items, size, &out.join("resized"), &base) {
+    let resize = args
+        .image_size
+        .map(|s| (s, resize::Frame::Inputs))
+        .or(args.eval_size.map(|s| (s, resize::Frame::Evaluation)));
+    if let Some((size, frame)) = resize {
+        match resize::resize_items(&mut items, size, &out.join("resized"), &base, frame) {
             Ok(n) => println!(
-                "eval {set}: images at {}x{} ({n} resized copies under {})",
+                "eval {set}: {} at {}x{} ({n} resized copies under {})",
+                match frame {
+                    resize::Frame::Inputs => "images",
+                    resize::Frame::Evaluation =>
+                        "poses (MESA on the originals; plain matchers on copies)",
+                },
                 size.width,
                 size.height,
                 out.join("resized").display()

@@ -14,7 +14,9 @@ use mesa_eval::auc::PoseAuc;
 use mesa_eval::datasets::EvalPair;
 use mesa_eval::gt::GtGeometry;
 use mesa_eval::mma::{mma, MMA_THRESHOLDS_PX};
-use mesa_eval::pose::{estimate_relative_pose, pose_error, PoseConfig, PoseError};
+use mesa_eval::pose::{
+    estimate_relative_pose, pose_error, EssentialEstimator, PoseConfig, PoseError,
+};
 use mesa_geometry::{Intrinsics, RigidTransform};
 use serde_json::{json, Value};
 
@@ -54,7 +56,10 @@ pub struct PointPair {
     /// MMA at 1/3/5 px (`None` when no match has a valid GT warp).
     pub mma: Option<[f64; 3]>,
     /// `max(R_err, t_err)` in degrees (180 when the estimation failed); `None` without GT pose.
+    /// Pose by the LoFTR protocol (OpenCV RANSAC), the primary figure.
     pub pose_err_deg: Option<f64>,
+    /// The same with the pose fitted by LO-MSAC (`mesa_eval::lo_msac`, MAGSAC++-class).
+    pub pose_err_lo_deg: Option<f64>,
     /// Wall time per pair, ms.
     pub ms: f64,
 }
@@ -91,18 +96,24 @@ pub fn point_metrics(
         let m = mma(matches, gt, &MMA_THRESHOLDS_PX);
         (m.valid > 0).then(|| [m.accuracy[0], m.accuracy[1], m.accuracy[2]])
     });
-    let pose_err_deg =
+    let pose_err = |estimator: EssentialEstimator| {
+        let cfg = PoseConfig {
+            estimator,
+            ..PoseConfig::default()
+        };
         pose.map(
-            |p| match estimate_relative_pose(matches, &p.k0, &p.k1, &PoseConfig::default()) {
+            |p| match estimate_relative_pose(matches, &p.k0, &p.k1, &cfg) {
                 Ok(Some(est)) => pose_error(&est.cam1_from_cam0, &p.cam1_from_cam0).max_deg(),
                 _ => PoseError::FAILED.max_deg(),
             },
-        );
+        )
+    };
     PointPair {
         name: name.to_string(),
         matches: matches.len(),
         mma,
-        pose_err_deg,
+        pose_err_deg: pose_err(EssentialEstimator::Ransac),
+        pose_err_lo_deg: pose_err(EssentialEstimator::LoMsac),
         ms,
     }
 }
@@ -143,12 +154,12 @@ fn run_plain(mesa: &Path, items: &[EvalItem], out: &Path, matcher: &str) -> Resu
     std::fs::create_dir_all(&dir)?;
     let mut results = Vec::new();
     for (i, item) in items.iter().enumerate() {
-        let EvalItem {
-            name,
-            image0,
-            image1,
-            ..
-        } = item;
+        let EvalItem { name, .. } = item;
+        // `--eval-size`: the plain matchers see the evaluation-frame copies.
+        let (image0, image1) = match &item.eval_frame {
+            Some(f) => (&f.plain_image0, &f.plain_image1),
+            None => (&item.image0, &item.image1),
+        };
         let path = pair_output_path(&dir, line_of(i));
         let t = Instant::now();
         let status = Command::new(mesa)
@@ -189,6 +200,8 @@ pub fn summarise(rows: &[PointPair]) -> Value {
     let mma: Vec<[f64; 3]> = rows.iter().filter_map(|r| r.mma).collect();
     let errs: Vec<f64> = rows.iter().filter_map(|r| r.pose_err_deg).collect();
     let auc = (!errs.is_empty()).then(|| PoseAuc::from_errors(&errs).percent());
+    let errs_lo: Vec<f64> = rows.iter().filter_map(|r| r.pose_err_lo_deg).collect();
+    let auc_lo = (!errs_lo.is_empty()).then(|| PoseAuc::from_errors(&errs_lo).percent());
     let mma_mean = [0, 1, 2].map(|k| mean(mma.iter().map(|m| m[k])));
     json!({
         "pairs": rows.len(),
@@ -196,8 +209,9 @@ pub fn summarise(rows: &[PointPair]) -> Value {
         "mma_1_3_5": mma_mean,
         "pose_pairs": errs.len(),
         "auc_5_10_20_percent": auc,
+        "auc_lo_msac_5_10_20_percent": auc_lo,
         "ms_per_pair": mean(rows.iter().map(|r| r.ms)),
-        "per_pair": rows.iter().map(|r| json!({"name": r.name, "matches": r.matches, "mma": r.mma, "pose_err_deg": r.pose_err_deg, "ms": r.ms})).collect::<Vec<_>>(),
+        "per_pair": rows.iter().map(|r| json!({"name": r.name, "matches": r.matches, "mma": r.mma, "pose_err_deg": r.pose_err_deg, "pose_err_lo_msac_deg": r.pose_err_lo_deg, "ms": r.ms})).collect::<Vec<_>>(),
     })
 }
 
@@ -206,7 +220,7 @@ fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "  {:<24} {:>5} {:>8} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>9}",
+        "  {:<24} {:>5} {:>8} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>9}",
         "points",
         "pairs",
         "matches",
@@ -216,20 +230,25 @@ fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
         "AUC@5",
         "AUC@10",
         "AUC@20",
+        "LO@5",
+        "LO@10",
+        "LO@20",
         "ms/pair"
     );
     let mut out = serde_json::Map::new();
     for (name, rows) in methods {
         let v = summarise(rows);
         let m = |k: usize| v["mma_1_3_5"][k].as_f64().unwrap_or(f64::NAN);
-        let a = |k: usize| {
-            v["auc_5_10_20_percent"][k]
+        let auc = |key: &str, k: usize| {
+            v[key][k]
                 .as_f64()
                 .map_or_else(|| "—".to_string(), |x| format!("{x:.1}"))
         };
+        let a = |k: usize| auc("auc_5_10_20_percent", k);
+        let lo = |k: usize| auc("auc_lo_msac_5_10_20_percent", k);
         let _ = writeln!(
             s,
-            "  {:<24} {:>5} {:>8.0} {:>6.3} {:>6.3} {:>6.3} {:>6} {:>6} {:>6} {:>9.0}",
+            "  {:<24} {:>5} {:>8.0} {:>6.3} {:>6.3} {:>6.3} {:>6} {:>6} {:>6} {:>6} {:>6} {:>6} {:>9.0}",
             name,
             rows.len(),
             v["matches_per_pair"].as_f64().unwrap_or(f64::NAN),
@@ -239,6 +258,9 @@ fn table(methods: &[(String, Vec<PointPair>)]) -> (String, Value) {
             a(0),
             a(1),
             a(2),
+            lo(0),
+            lo(1),
+            lo(2),
             v["ms_per_pair"].as_f64().unwrap_or(f64::NAN),
         );
         out.insert(name.clone(), v);

@@ -1,5 +1,7 @@
 //! `--image-size WxH`: pose-only pairs evaluated on resized copies of their images, with their
-//! intrinsics scaled to match ([`scale_intrinsics`]).
+//! intrinsics scaled to match ([`scale_intrinsics`]); `--eval-size WxH`: MESA on the originals,
+//! its correspondences mapped to the WxH evaluation frame ([`EvalFrame`]), the plain matchers on
+//! the copies.
 
 use std::collections::HashMap;
 use std::path::{Component, Path, PathBuf};
@@ -9,6 +11,42 @@ use mesa_core::Size;
 use mesa_geometry::Intrinsics;
 
 use super::EvalItem;
+
+/// What a resize changes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum Frame {
+    /// `--image-size`: every matcher sees the resized copies.
+    Inputs,
+    /// `--eval-size`: only the plain matchers see them; MESA's correspondences are scaled.
+    Evaluation,
+}
+
+/// The evaluation frame of a pair (`--eval-size`): per image the scale from its image frame
+/// (corner origin) to the evaluation frame, and the copies the plain matchers see.
+#[derive(Debug, Clone)]
+pub(super) struct EvalFrame {
+    /// `(sx, sy)` of image 0: `x_eval = sx · x_image`.
+    pub scale0: (f32, f32),
+    /// `(sx, sy)` of image 1.
+    pub scale1: (f32, f32),
+    /// Image 0 at the evaluation size.
+    pub plain_image0: PathBuf,
+    /// Image 1 at the evaluation size.
+    pub plain_image1: PathBuf,
+}
+
+impl EvalFrame {
+    /// A correspondence of the image frames in the evaluation frame.
+    pub fn eval_from_image(&self, c: mesa_core::Correspondence) -> mesa_core::Correspondence {
+        mesa_core::Correspondence {
+            x0: c.x0 * self.scale0.0,
+            y0: c.y0 * self.scale0.1,
+            x1: c.x1 * self.scale1.0,
+            y1: c.y1 * self.scale1.1,
+            score: c.score,
+        }
+    }
+}
 
 /// Parses `WxH` (e.g. `640x480`).
 pub(super) fn parse_image_size(s: &str) -> std::result::Result<Size, String> {
@@ -49,23 +87,30 @@ fn relative_name(image: &Path, base: &Path) -> PathBuf {
     }
 }
 
-/// `--image-size`: pairs with a pose but no dense GT get resized copies of their images
-/// (PNG, under `dir`, mirroring the paths relative to `base`; images already that size are
-/// kept) and intrinsics scaled by [`scale_intrinsics`]. Pairs with dense GT are refused unless
-/// both images already have that size (their GT is not resampled).
+/// `--image-size` / `--eval-size`: pairs with a pose but no dense GT get resized copies of their
+/// images (PNG, under `dir`, mirroring the paths relative to `base`; images already that size are
+/// kept) and intrinsics scaled by [`scale_intrinsics`]; [`Frame::Inputs`] puts the copies in
+/// place of the images, [`Frame::Evaluation`] records them with the scales in an [`EvalFrame`].
+/// Pairs with dense GT are refused unless both images already have that size (their GT is not
+/// resampled).
 pub(super) fn resize_items(
     items: &mut [EvalItem],
     to: Size,
     dir: &Path,
     base: &Path,
+    frame: Frame,
 ) -> Result<usize> {
+    let flag = match frame {
+        Frame::Inputs => "--image-size",
+        Frame::Evaluation => "--eval-size",
+    };
     for it in items.iter() {
         if let Some(gt) = &it.gt {
             let (s0, s1) = (gt.size0(), gt.size1());
             if s0 != to || s1 != to {
                 bail!(
-                    "--image-size {}x{}: pair {} has dense GT (homography or depth) at {}x{} / \
-                     {}x{}, which is not resampled; run this set without --image-size",
+                    "{flag} {}x{}: pair {} has dense GT (homography or depth) at {}x{} / \
+                     {}x{}, which is not resampled; run this set without {flag}",
                     to.width,
                     to.height,
                     it.name,
@@ -104,8 +149,26 @@ pub(super) fn resize_items(
     for it in items.iter_mut().filter(|it| it.gt.is_none()) {
         let (p0, s0) = resize(&it.image0)?;
         let (p1, s1) = resize(&it.image1)?;
-        it.image0 = p0;
-        it.image1 = p1;
+        match frame {
+            Frame::Inputs => {
+                it.image0 = p0;
+                it.image1 = p1;
+            }
+            Frame::Evaluation => {
+                let scale = |s: Size| {
+                    (
+                        to.width as f32 / s.width as f32,
+                        to.height as f32 / s.height as f32,
+                    )
+                };
+                it.eval_frame = Some(EvalFrame {
+                    scale0: scale(s0),
+                    scale1: scale(s1),
+                    plain_image0: p0,
+                    plain_image1: p1,
+                });
+            }
+        }
         if let Some(pose) = &mut it.pose {
             pose.k0 = scale_intrinsics(&pose.k0, s0, to);
             pose.k1 = scale_intrinsics(&pose.k1, s1, to);
@@ -198,6 +261,7 @@ mod tests {
                 k1: Intrinsics::new(50.0, 50.0, 31.5, 23.5),
                 cam1_from_cam0: RigidTransform::IDENTITY,
             }),
+            eval_frame: None,
         }
     }
 
@@ -215,7 +279,7 @@ mod tests {
         let out = d.join("resized");
 
         let mut items = vec![item("p", a.clone(), b.clone(), None)];
-        let n = resize_items(&mut items, to, &out, &data).unwrap();
+        let n = resize_items(&mut items, to, &out, &data, Frame::Inputs).unwrap();
         assert_eq!(n, 2);
         assert_eq!(items[0].image0, out.join("scene/a.png"));
         assert_eq!(items[0].image1, out.join("scene/b.png"));
@@ -228,7 +292,7 @@ mod tests {
         // Already at the size: kept as they are.
         let mut same = vec![item("s", a.clone(), b.clone(), None)];
         assert_eq!(
-            resize_items(&mut same, Size::new(64, 48), &out, &data).unwrap(),
+            resize_items(&mut same, Size::new(64, 48), &out, &data, Frame::Inputs).unwrap(),
             0
         );
         assert_eq!(same[0].image0, a);
@@ -236,11 +300,28 @@ mod tests {
 
         // Dense GT: refused unless it already has the size.
         let mut dense = vec![item("d", a.clone(), b.clone(), Some(Size::new(64, 48)))];
-        let e = resize_items(&mut dense, to, &out, &data)
+        let e = resize_items(&mut dense, to, &out, &data, Frame::Inputs)
             .unwrap_err()
             .to_string();
         assert!(e.contains("dense GT") && e.contains("d"), "{e}");
-        assert!(resize_items(&mut dense, Size::new(64, 48), &out, &data).is_ok());
+        assert!(resize_items(&mut dense, Size::new(64, 48), &out, &data, Frame::Inputs).is_ok());
         assert_eq!(dense[0].image0, a);
+
+        // The evaluation frame: images kept, copies and scales recorded, K scaled.
+        let mut eval = vec![item("e", a.clone(), b.clone(), None)];
+        resize_items(&mut eval, to, &out, &data, Frame::Evaluation).unwrap();
+        assert_eq!(eval[0].image0, a);
+        let f = eval[0].eval_frame.as_ref().unwrap();
+        assert_eq!(f.plain_image0, out.join("scene/a.png"));
+        assert_eq!(f.scale0, (0.5, 0.5));
+        assert_eq!(eval[0].pose.as_ref().unwrap().k0.fx, 30.0);
+        let c = f.eval_from_image(mesa_core::Correspondence {
+            x0: 10.0,
+            y0: 4.0,
+            x1: 64.0,
+            y1: 48.0,
+            score: 1.0,
+        });
+        assert_eq!((c.x0, c.y0, c.x1, c.y1), (5.0, 2.0, 32.0, 24.0));
     }
 }

@@ -225,6 +225,7 @@ pub(super) fn synthetic_items(
             masks: Some((masks[0].clone(), masks[1].clone())),
             gt: Some(Box::new(gt)),
             pose: Some(pose),
+            eval_frame: None,
         });
     }
     let range = |v: &[f64]| {

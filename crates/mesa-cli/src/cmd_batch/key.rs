@@ -19,7 +19,7 @@ use crate::Internal;
 use super::pairs_file::PairSpec;
 
 /// Version of the key's document: raised when its meaning changes, so older outputs are redone.
-const KEY_FORMAT: u32 = 3;
+const KEY_FORMAT: u32 = 4;
 
 /// The options key's document: what changes a pair's result, serialised to JSON and hashed.
 #[derive(Serialize, Debug, PartialEq)]
@@ -68,7 +68,7 @@ struct PointsKey {
     matcher_file: Option<String>,
     top_k: usize,
     global_collect: f32,
-    geo_filter: bool,
+    egam: bool,
     wide_global_collect: f32,
 }
 
@@ -138,7 +138,7 @@ impl ResultOptions {
                 matcher: p.matcher.name(),
                 top_k: p.top_k,
                 global_collect: p.global_collect,
-                geo_filter: p.geo_filter,
+                egam: p.egam,
                 wide_global_collect: p.wide_global_collect,
             }),
         }))

@@ -1,0 +1,357 @@
+//! EGAM, geometric area matching (MESA's A2PM with the geometry area matcher of SGAM, Zhang et
+//! al. 2023, Sec. 3.3; docs/a2pm.md): wrong area matches are found from the epipolar geometry of
+//! the point matches inside them, and whole-image matches are collected where they agree with the
+//! geometry of the right ones.
+//!
+//! 1. **Per area**: a fundamental matrix `F_i` by RANSAC on the area's matches (image frames,
+//!    Sampson distance < `f_threshold_px`, refitted on the inliers); an area with fewer than
+//!    `min_area_matches` matches or inliers is *unjudged* (its matches are dropped, as the
+//!    reference drops them). Its *self distance* `d_i` is the mean squared Sampson distance of its
+//!    inliers under `F_i`.
+//! 2. **Reference geometry**: the candidates are a RANSAC F of the pooled inliers of all judged
+//!    areas and every `F_i`; each is scored by the median squared Sampson distance of the pooled
+//!    inliers, and the best is the reference. (The authors keep each area whose own `F_i` gives a
+//!    *mean* over the pooled inliers below `α·mean(d)`; a single wrong area then inflates every
+//!    mean and rejects the right areas with it, and a small or near-planar area's `F_i` is
+//!    ill-conditioned away from its region, which rejects right areas too (seen on rendered
+//!    scenes). The median and the best-conditioned reference keep the idea — every area is
+//!    judged by the geometry of the other areas' inliers — without either failure.)
+//! 3. **Rejection**: an area is kept when the median squared Sampson distance of its inliers under
+//!    the reference is ≤ `α · mean(d)` (α = 3.5, the reference's value); an area whose own `F_i`
+//!    is the reference is kept.
+//! 4. **Collection**: one F is fitted (RANSAC, `f_threshold_px`) to the kept areas' inliers; the
+//!    whole-image matches whose squared Sampson distance is ≤ `collect_factor · d̄` (d̄ the mean
+//!    over that fit's inliers; factor 2 as the reference's `filter_corrs_by_F`) join the kept
+//!    areas' inliers.
+//!
+//! Without any judged area the whole-image matches are returned unfiltered (the reference's
+//! behaviour with no area matches).
+
+use mesa_core::Correspondence;
+use serde::{Deserialize, Serialize};
+
+use crate::geometric::{ransac_fundamental, sampson_px, Mat3};
+
+/// Settings of [`egam`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EgamConfig {
+    /// Rejection factor α on the mean self distance (the reference: 3.5).
+    pub alpha: f64,
+    /// An area with fewer matches (or fewer RANSAC inliers) than this is unjudged and dropped.
+    pub min_area_matches: usize,
+    /// RANSAC threshold on the Sampson distance, image pixels (the reference's F fit: 1 px).
+    pub f_threshold_px: f64,
+    /// Whole-image matches within `collect_factor ·` the kept areas' mean squared Sampson
+    /// distance are collected (the reference: 2).
+    pub collect_factor: f64,
+    /// RANSAC iterations per fit (8-point samples).
+    pub iterations: usize,
+    /// Seed of the deterministic sampler.
+    pub seed: u64,
+}
+
+impl Default for EgamConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 3.5,
+            min_area_matches: 20,
+            f_threshold_px: 1.0,
+            collect_factor: 2.0,
+            iterations: 1000,
+            seed: 0,
+        }
+    }
+}
+
+/// The verdict on one area.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum AreaVerdict {
+    /// Consistent with the reference geometry: its inliers are kept.
+    Kept,
+    /// Inconsistent: a wrong area match, its matches dropped.
+    Rejected,
+    /// Too few matches or inliers to fit a geometry: its matches dropped.
+    Unjudged,
+}
+
+/// Result of [`egam`].
+#[derive(Debug, Clone)]
+pub struct EgamResult {
+    /// Per input area.
+    pub verdicts: Vec<AreaVerdict>,
+    /// Index of the area whose geometry was the reference (`None` when it was the pooled fit
+    /// or no area was judged).
+    pub reference_area: Option<usize>,
+    /// Mean self distance `mean(d_i)` over the judged areas, px².
+    pub mean_self_distance_px2: Option<f64>,
+    /// Whole-image matches collected.
+    pub collected: usize,
+    /// The kept areas' inliers, then the collected whole-image matches (image frames).
+    pub matches: Vec<Correspondence>,
+}
+
+/// One judged area: its F, inliers and self distance.
+struct AreaFit {
+    f: Mat3,
+    inliers: Vec<Correspondence>,
+    self_distance: f64,
+}
+
+fn sq(f: &Mat3, m: &Correspondence) -> f64 {
+    let d = sampson_px(f, m);
+    d * d
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::INFINITY;
+    }
+    let mid = v.len() / 2;
+    let (_, m, _) = v.select_nth_unstable_by(mid, f64::total_cmp);
+    *m
+}
+
+fn fit_area(matches: &[Correspondence], config: &EgamConfig) -> Option<AreaFit> {
+    let finite: Vec<Correspondence> = matches
+        .iter()
+        .filter(|c| c.x0.is_finite() && c.y0.is_finite() && c.x1.is_finite() && c.y1.is_finite())
+        .copied()
+        .collect();
+    if finite.len() < config.min_area_matches.max(8) {
+        return None;
+    }
+    let (f, inl) = ransac_fundamental(
+        &finite,
+        config.f_threshold_px,
+        config.iterations,
+        config.seed,
+    )?;
+    let inliers: Vec<Correspondence> = finite
+        .iter()
+        .zip(&inl)
+        .filter(|(_, &k)| k)
+        .map(|(c, _)| *c)
+        .collect();
+    if inliers.len() < config.min_area_matches.max(8) {
+        return None;
+    }
+    let self_distance = inliers.iter().map(|m| sq(&f, m)).sum::<f64>() / inliers.len() as f64;
+    self_distance.is_finite().then_some(AreaFit {
+        f,
+        inliers,
+        self_distance,
+    })
+}
+
+/// EGAM over `areas` (each area's matches, image frames) and the whole-image matches `global`
+/// (see the module docs).
+pub fn egam(
+    areas: &[&[Correspondence]],
+    global: &[Correspondence],
+    config: &EgamConfig,
+) -> EgamResult {
+    let _span = tracing::info_span!("a2pm_egam", areas = areas.len()).entered();
+    let fits: Vec<Option<AreaFit>> = areas.iter().map(|a| fit_area(a, config)).collect();
+    let judged: Vec<usize> = (0..fits.len()).filter(|&i| fits[i].is_some()).collect();
+    let mut verdicts = vec![AreaVerdict::Unjudged; areas.len()];
+    if judged.is_empty() {
+        return EgamResult {
+            verdicts,
+            reference_area: None,
+            mean_self_distance_px2: None,
+            collected: global.len(),
+            matches: global.to_vec(),
+        };
+    }
+    let fit = |i: usize| fits[i].as_ref();
+    let mean_self = judged
+        .iter()
+        .filter_map(|&i| fit(i))
+        .map(|a| a.self_distance)
+        .sum::<f64>()
+        / judged.len() as f64;
+    let pooled: Vec<&Correspondence> = judged
+        .iter()
+        .filter_map(|&i| fit(i))
+        .flat_map(|a| a.inliers.iter())
+        .collect();
+    // Reference: of the geometries fitted to the pooled inliers and to each judged area, the
+    // one that best explains every judged area's inliers (lowest median squared distance).
+    let pooled_owned: Vec<Correspondence> = pooled.iter().map(|m| **m).collect();
+    let pooled_fit = ransac_fundamental(
+        &pooled_owned,
+        config.f_threshold_px,
+        config.iterations,
+        config.seed,
+    )
+    .map(|(f, _)| f);
+    let score = |f: &Mat3| median(pooled.iter().map(|m| sq(f, m)).collect());
+    let mut reference: Option<(Option<usize>, Mat3, f64)> = None;
+    let candidates = pooled_fit.map(|f| (None, f)).into_iter().chain(
+        judged
+            .iter()
+            .filter_map(|&i| fit(i).map(|a| (Some(i), a.f))),
+    );
+    for (area, f) in candidates {
+        let s = score(&f);
+        if reference.as_ref().is_none_or(|(_, _, best)| s < *best) {
+            reference = Some((area, f, s));
+        }
+    }
+    let limit = config.alpha * mean_self;
+    let mut kept_inliers: Vec<Correspondence> = Vec::new();
+    let reference_area = reference.as_ref().and_then(|r| r.0);
+    if let Some((_, f_ref, _)) = &reference {
+        for &i in &judged {
+            let Some(a) = fit(i) else { continue };
+            let consistency = median(a.inliers.iter().map(|m| sq(f_ref, m)).collect());
+            verdicts[i] = if Some(i) == reference_area || consistency <= limit {
+                kept_inliers.extend_from_slice(&a.inliers);
+                AreaVerdict::Kept
+            } else {
+                AreaVerdict::Rejected
+            };
+            tracing::debug!(area = i, consistency, limit, verdict = ?verdicts[i], "egam");
+        }
+    }
+    // Collection: whole-image matches consistent with the kept areas' common geometry.
+    let mut collected = 0;
+    let mut matches = kept_inliers.clone();
+    if !global.is_empty() {
+        if let Some((f, inl)) = ransac_fundamental(
+            &kept_inliers,
+            config.f_threshold_px,
+            config.iterations,
+            config.seed,
+        ) {
+            let inl_d: Vec<f64> = kept_inliers
+                .iter()
+                .zip(&inl)
+                .filter(|(_, &k)| k)
+                .map(|(m, _)| sq(&f, m))
+                .collect();
+            if !inl_d.is_empty() {
+                let mean = inl_d.iter().sum::<f64>() / inl_d.len() as f64;
+                let bound = config.collect_factor * mean;
+                for m in global {
+                    if sq(&f, m) <= bound {
+                        matches.push(*m);
+                        collected += 1;
+                    }
+                }
+            }
+        }
+    }
+    EgamResult {
+        verdicts,
+        reference_area,
+        mean_self_distance_px2: Some(mean_self),
+        collected,
+        matches,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    /// Matches of 3-D points in a box region seen by two cameras (f = 500, 640×480, baseline
+    /// along x), with `noise_px` uniform noise.
+    fn area_matches(
+        centre: (f64, f64, f64),
+        n: usize,
+        noise_px: f64,
+        seed: u64,
+    ) -> Vec<Correspondence> {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let (cx, cy, cz) = centre;
+        // Camera 1: rotated 10° about y, moved 0.5 along x.
+        let (s, c) = (0.1745f64.sin(), 0.1745f64.cos());
+        (0..n)
+            .map(|_| {
+                let x = cx + rng.random_range(-0.5..0.5);
+                let y = cy + rng.random_range(-0.5..0.5);
+                let z = cz + rng.random_range(-0.5..0.5);
+                let (x1, y1, z1) = (c * x + s * z - 0.5, y, -s * x + c * z);
+                let mut noise = || rng.random_range(-noise_px..noise_px) as f32;
+                Correspondence {
+                    x0: (500.0 * x / z + 320.0) as f32 + noise(),
+                    y0: (500.0 * y / z + 240.0) as f32 + noise(),
+                    x1: (500.0 * x1 / z1 + 320.0) as f32 + noise(),
+                    y1: (500.0 * y1 / z1 + 240.0) as f32 + noise(),
+                    score: 1.0,
+                }
+            })
+            .collect()
+    }
+
+    /// A wrong area match: the points of one region matched to a shifted other region.
+    fn wrong_area(n: usize, seed: u64) -> Vec<Correspondence> {
+        area_matches((-1.0, 0.8, 5.0), n, 0.3, seed)
+            .into_iter()
+            .map(|mut c| {
+                c.x1 += 140.0;
+                c.y1 -= 90.0;
+                c
+            })
+            .collect()
+    }
+
+    #[test]
+    fn a_wrong_area_is_rejected_and_right_ones_kept() {
+        let a = area_matches((-1.0, -0.5, 5.0), 120, 0.3, 1);
+        let b = area_matches((1.0, 0.5, 6.0), 150, 0.3, 2);
+        let c = area_matches((0.0, 0.0, 4.0), 100, 0.3, 3);
+        let w = wrong_area(130, 4);
+        let few = area_matches((0.5, 0.5, 5.0), 10, 0.3, 5);
+        let global = [
+            area_matches((0.0, 0.0, 5.0), 200, 0.3, 6),
+            wrong_area(50, 7),
+        ]
+        .concat();
+        let areas: Vec<&[Correspondence]> = vec![&a, &w, &b, &few, &c];
+        let r = egam(&areas, &global, &EgamConfig::default());
+        assert_eq!(
+            r.verdicts,
+            vec![
+                AreaVerdict::Kept,
+                AreaVerdict::Rejected,
+                AreaVerdict::Kept,
+                AreaVerdict::Unjudged,
+                AreaVerdict::Kept
+            ]
+        );
+        // Most of the 200 right whole-image matches collected, few of the 50 wrong ones.
+        assert!(r.collected >= 150 && r.collected <= 215, "{}", r.collected);
+        let wrong_in = r.matches.iter().filter(|m| (m.x1 - m.x0) > 100.0).count();
+        assert!(wrong_in <= 5, "{wrong_in}");
+    }
+
+    #[test]
+    fn without_judged_areas_the_global_matches_pass() {
+        let global = area_matches((0.0, 0.0, 5.0), 50, 0.3, 8);
+        let few = area_matches((0.5, 0.5, 5.0), 5, 0.3, 9);
+        let r = egam(&[&few], &global, &EgamConfig::default());
+        assert_eq!(r.verdicts, vec![AreaVerdict::Unjudged]);
+        assert_eq!(r.matches.len(), 50);
+        assert_eq!(r.reference_area, None);
+    }
+
+    #[test]
+    fn nan_matches_are_ignored_and_results_are_deterministic() {
+        let mut a = area_matches((-1.0, -0.5, 5.0), 80, 0.3, 10);
+        a[3].x0 = f32::NAN;
+        let b = area_matches((1.0, 0.5, 6.0), 80, 0.3, 11);
+        let areas: Vec<&[Correspondence]> = vec![&a, &b];
+        let r1 = egam(&areas, &[], &EgamConfig::default());
+        let r2 = egam(&areas, &[], &EgamConfig::default());
+        assert_eq!(r1.verdicts, vec![AreaVerdict::Kept, AreaVerdict::Kept]);
+        assert!(r1.matches.iter().all(|m| m.x0.is_finite()));
+        assert_eq!(r1.matches.len(), r2.matches.len());
+        assert_eq!(r1.collected, 0);
+    }
+}
