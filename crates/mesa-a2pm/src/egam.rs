@@ -40,7 +40,9 @@ pub struct EgamConfig {
     pub alpha: f64,
     /// An area with fewer matches (or fewer RANSAC inliers) than this is unjudged and dropped.
     pub min_area_matches: usize,
-    /// RANSAC threshold on the Sampson distance, image pixels (the reference's F fit: 1 px).
+    /// RANSAC threshold on the Sampson distance in pixels of a 640×480 image (the reference's
+    /// F fit: 1 px in its 640×480 evaluation frame); scaled by the images' size
+    /// ([`threshold_scale`]) so that EGAM judges a pair the same at any resolution.
     pub f_threshold_px: f64,
     /// Whole-image matches within `collect_factor ·` the kept areas' mean squared Sampson
     /// distance are collected (the reference: 2).
@@ -113,7 +115,22 @@ fn median(mut v: Vec<f64>) -> f64 {
     *m
 }
 
-fn fit_area(matches: &[Correspondence], config: &EgamConfig) -> Option<AreaFit> {
+/// The diagonal of the frame [`EgamConfig::f_threshold_px`] is given in (640×480).
+pub const REFERENCE_DIAGONAL_PX: f64 = 800.0;
+
+/// Scale of the pixel thresholds for images of sizes `size0`, `size1`: their mean diagonal
+/// over [`REFERENCE_DIAGONAL_PX`].
+pub fn threshold_scale(size0: mesa_core::Size, size1: mesa_core::Size) -> f64 {
+    let diag = |s: mesa_core::Size| (s.width as f64).hypot(s.height as f64);
+    let scale = (diag(size0) + diag(size1)) / (2.0 * REFERENCE_DIAGONAL_PX);
+    if scale.is_finite() && scale > 0.0 {
+        scale
+    } else {
+        1.0
+    }
+}
+
+fn fit_area(matches: &[Correspondence], threshold_px: f64, config: &EgamConfig) -> Option<AreaFit> {
     let finite: Vec<Correspondence> = matches
         .iter()
         .filter(|c| c.x0.is_finite() && c.y0.is_finite() && c.x1.is_finite() && c.y1.is_finite())
@@ -122,12 +139,7 @@ fn fit_area(matches: &[Correspondence], config: &EgamConfig) -> Option<AreaFit> 
     if finite.len() < config.min_area_matches.max(8) {
         return None;
     }
-    let (f, inl) = ransac_fundamental(
-        &finite,
-        config.f_threshold_px,
-        config.iterations,
-        config.seed,
-    )?;
+    let (f, inl) = ransac_fundamental(&finite, threshold_px, config.iterations, config.seed)?;
     let inliers: Vec<Correspondence> = finite
         .iter()
         .zip(&inl)
@@ -146,14 +158,20 @@ fn fit_area(matches: &[Correspondence], config: &EgamConfig) -> Option<AreaFit> 
 }
 
 /// EGAM over `areas` (each area's matches, image frames) and the whole-image matches `global`
-/// (see the module docs).
+/// (see the module docs); `threshold_scale` multiplies the pixel thresholds (see
+/// [`threshold_scale`]; 1 for 640×480 images).
 pub fn egam(
     areas: &[&[Correspondence]],
     global: &[Correspondence],
+    threshold_scale: f64,
     config: &EgamConfig,
 ) -> EgamResult {
     let _span = tracing::info_span!("a2pm_egam", areas = areas.len()).entered();
-    let fits: Vec<Option<AreaFit>> = areas.iter().map(|a| fit_area(a, config)).collect();
+    let threshold_px = config.f_threshold_px * threshold_scale;
+    let fits: Vec<Option<AreaFit>> = areas
+        .iter()
+        .map(|a| fit_area(a, threshold_px, config))
+        .collect();
     let judged: Vec<usize> = (0..fits.len()).filter(|&i| fits[i].is_some()).collect();
     let mut verdicts = vec![AreaVerdict::Unjudged; areas.len()];
     if judged.is_empty() {
@@ -180,13 +198,9 @@ pub fn egam(
     // Reference: of the geometries fitted to the pooled inliers and to each judged area, the
     // one that best explains every judged area's inliers (lowest median squared distance).
     let pooled_owned: Vec<Correspondence> = pooled.iter().map(|m| **m).collect();
-    let pooled_fit = ransac_fundamental(
-        &pooled_owned,
-        config.f_threshold_px,
-        config.iterations,
-        config.seed,
-    )
-    .map(|(f, _)| f);
+    let pooled_fit =
+        ransac_fundamental(&pooled_owned, threshold_px, config.iterations, config.seed)
+            .map(|(f, _)| f);
     let score = |f: &Mat3| median(pooled.iter().map(|m| sq(f, m)).collect());
     let mut reference: Option<(Option<usize>, Mat3, f64)> = None;
     let candidates = pooled_fit.map(|f| (None, f)).into_iter().chain(
@@ -220,12 +234,9 @@ pub fn egam(
     let mut collected = 0;
     let mut matches = kept_inliers.clone();
     if !global.is_empty() {
-        if let Some((f, inl)) = ransac_fundamental(
-            &kept_inliers,
-            config.f_threshold_px,
-            config.iterations,
-            config.seed,
-        ) {
+        if let Some((f, inl)) =
+            ransac_fundamental(&kept_inliers, threshold_px, config.iterations, config.seed)
+        {
             let inl_d: Vec<f64> = kept_inliers
                 .iter()
                 .zip(&inl)
@@ -314,7 +325,7 @@ mod tests {
         ]
         .concat();
         let areas: Vec<&[Correspondence]> = vec![&a, &w, &b, &few, &c];
-        let r = egam(&areas, &global, &EgamConfig::default());
+        let r = egam(&areas, &global, 1.0, &EgamConfig::default());
         assert_eq!(
             r.verdicts,
             vec![
@@ -335,7 +346,7 @@ mod tests {
     fn without_judged_areas_the_global_matches_pass() {
         let global = area_matches((0.0, 0.0, 5.0), 50, 0.3, 8);
         let few = area_matches((0.5, 0.5, 5.0), 5, 0.3, 9);
-        let r = egam(&[&few], &global, &EgamConfig::default());
+        let r = egam(&[&few], &global, 1.0, &EgamConfig::default());
         assert_eq!(r.verdicts, vec![AreaVerdict::Unjudged]);
         assert_eq!(r.matches.len(), 50);
         assert_eq!(r.reference_area, None);
@@ -347,8 +358,8 @@ mod tests {
         a[3].x0 = f32::NAN;
         let b = area_matches((1.0, 0.5, 6.0), 80, 0.3, 11);
         let areas: Vec<&[Correspondence]> = vec![&a, &b];
-        let r1 = egam(&areas, &[], &EgamConfig::default());
-        let r2 = egam(&areas, &[], &EgamConfig::default());
+        let r1 = egam(&areas, &[], 1.0, &EgamConfig::default());
+        let r2 = egam(&areas, &[], 1.0, &EgamConfig::default());
         assert_eq!(r1.verdicts, vec![AreaVerdict::Kept, AreaVerdict::Kept]);
         assert!(r1.matches.iter().all(|m| m.x0.is_finite()));
         assert_eq!(r1.matches.len(), r2.matches.len());

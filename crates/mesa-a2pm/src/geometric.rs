@@ -247,11 +247,11 @@ mod tests {
             .collect();
         let mut areas = good.clone();
         areas.insert(1, &wrong);
-        let r = egam(&areas, &[], &EgamConfig::default());
+        let r = egam(&areas, &[], 1.0, &EgamConfig::default());
         use AreaVerdict::*;
         assert_eq!(r.verdicts, vec![Kept, Rejected, Kept, Kept]);
         // Too few matches: unjudged.
-        let r = egam(&[&set.matches[..10]], &[], &EgamConfig::default());
+        let r = egam(&[&set.matches[..10]], &[], 1.0, &EgamConfig::default());
         assert_eq!(r.verdicts, vec![Unjudged]);
     }
 }

@@ -234,7 +234,8 @@ pub fn match_points_in_areas(
                 .iter()
                 .map(|a| a.correspondences.as_slice())
                 .collect();
-            let result = egam::egam(&areas, global.as_deref().unwrap_or(&[]), egam_config);
+            let scale = egam::threshold_scale(image0.size(), image1.size());
+            let result = egam::egam(&areas, global.as_deref().unwrap_or(&[]), scale, egam_config);
             for (a, verdict) in per_area.iter().zip(&result.verdicts) {
                 match verdict {
                     AreaVerdict::Rejected => rejected_areas.push(a.area_index),

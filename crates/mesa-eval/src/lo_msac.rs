@@ -1,8 +1,8 @@
 //! LO-MSAC essential matrix: 5-point minimal samples scored by the truncated quadratic (MSAC)
 //! cost, every new best model polished by local optimisation (Chum, Matas & Kittler,
 //! *Locally Optimized RANSAC*, 2003; Lebeda, Matas & Chum, *Fixing the Locally Optimized
-//! RANSAC*, 2012): least-squares refits on the inliers of a shrinking threshold, each projected
-//! onto the essential manifold.
+//! RANSAC*, 2012): Levenberg–Marquardt refinements on the essential manifold over the weighted
+//! inliers of a shrinking threshold.
 //!
 //! It is the robust estimator of EGAM (`mesa-a2pm`) and the second pose estimator of
 //! `cargo xtask eval` beside the LoFTR-protocol RANSAC of [`crate::pose`]. Against OpenCV's
@@ -16,6 +16,8 @@ use crate::pose::{sampson_sq, update_num_iters, EssentialRansac, PoseConfig};
 
 /// Least-squares refits per local optimisation.
 const LO_STEPS: usize = 6;
+/// Levenberg–Marquardt iterations per refinement.
+const LM_ITERATIONS: usize = 4;
 /// Threshold multiplier of the first refit; it shrinks linearly to 1 over [`LO_STEPS`].
 const LO_FIRST_MULTIPLIER: f64 = 3.0;
 
@@ -84,9 +86,183 @@ pub fn essential_weighted_least_squares(points: &[(&NormalisedPair, f64)]) -> Op
     project_to_essential(&e)
 }
 
-/// Local optimisation of `e`: refits on the inliers of thresholds `m·τ`, `m` from
-/// [`LO_FIRST_MULTIPLIER`] down to 1; returns the best model and its cost (`e` itself when no
-/// refit is better).
+/// Signed Sampson residual `x1ᵀ E x0 / ‖(E x0)₁,₂, (Eᵀ x1)₁,₂‖`.
+fn sampson_residual(e: &Mat3, p: &NormalisedPair) -> f64 {
+    let m = &e.0;
+    let (x0, y0, x1, y1) = (p[0], p[1], p[2], p[3]);
+    let ex0 = [
+        m[0][0] * x0 + m[0][1] * y0 + m[0][2],
+        m[1][0] * x0 + m[1][1] * y0 + m[1][2],
+        m[2][0] * x0 + m[2][1] * y0 + m[2][2],
+    ];
+    let etx1 = [
+        m[0][0] * x1 + m[1][0] * y1 + m[2][0],
+        m[0][1] * x1 + m[1][1] * y1 + m[2][1],
+    ];
+    let r = x1 * ex0[0] + y1 * ex0[1] + ex0[2];
+    let d = ex0[0] * ex0[0] + ex0[1] * ex0[1] + etx1[0] * etx1[0] + etx1[1] * etx1[1];
+    if d > 0.0 {
+        r / d.sqrt()
+    } else {
+        0.0
+    }
+}
+
+/// Solves `m x = b` (6×6) by Gaussian elimination with partial pivoting; `None` when singular.
+fn solve6(mut m: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
+    for col in 0..6 {
+        let pivot = (col..6).max_by(|&i, &j| m[i][col].abs().total_cmp(&m[j][col].abs()))?;
+        if !(m[pivot][col].abs() > 1e-300) {
+            return None;
+        }
+        m.swap(col, pivot);
+        b.swap(col, pivot);
+        let pivot_row = m[col];
+        for row in col + 1..6 {
+            let f = m[row][col] / pivot_row[col];
+            for (x, p) in m[row].iter_mut().zip(&pivot_row).skip(col) {
+                *x -= f * p;
+            }
+            b[row] -= f * b[col];
+        }
+    }
+    let mut x = [0.0f64; 6];
+    for row in (0..6).rev() {
+        let s: f64 = (row + 1..6).map(|k| m[row][k] * x[k]).sum();
+        x[row] = (b[row] - s) / m[row][row];
+    }
+    x.iter().all(|v| v.is_finite()).then_some(x)
+}
+
+/// `E = U diag(1, 1, 0) Vᵀ` with `U, V` rotations: the essential manifold's parametrisation
+/// (Hartley & Zisserman, Sec. 9.6) that [`refine_essential`] perturbs.
+struct EssentialFrame {
+    u: Mat3,
+    v: Mat3,
+}
+
+impl EssentialFrame {
+    fn of(e: &Mat3) -> Option<Self> {
+        let a = faer::Mat::<f64>::from_fn(3, 3, |i, j| e.0[i][j]);
+        let svd = a.svd().ok()?;
+        let (u, v) = (svd.U(), svd.V());
+        let mut u = Mat3(std::array::from_fn(|i| std::array::from_fn(|j| u[(i, j)])));
+        let mut v = Mat3(std::array::from_fn(|i| std::array::from_fn(|j| v[(i, j)])));
+        // The third columns meet the zero singular value: flipping them keeps E.
+        for m in [&mut u, &mut v] {
+            if m.det() < 0.0 {
+                for row in m.0.iter_mut() {
+                    row[2] = -row[2];
+                }
+            }
+        }
+        Some(Self { u, v })
+    }
+
+    /// E of the frame perturbed by rotations `exp([a]ₓ)`, `exp([b]ₓ)` on the right of U, V.
+    fn essential(&self, delta: &[f64; 6]) -> Mat3 {
+        let rot = |w: [f64; 3]| {
+            let n = (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
+            if n == 0.0 {
+                Mat3::IDENTITY
+            } else {
+                Mat3::rotation_axis_angle(w, n)
+            }
+        };
+        let u = self.u.mul(&rot([delta[0], delta[1], delta[2]]));
+        let v = self.v.mul(&rot([delta[3], delta[4], delta[5]]));
+        let d = Mat3([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]]);
+        u.mul(&d).mul(&v.transpose())
+    }
+}
+
+/// Levenberg–Marquardt refinement of `e` on the essential manifold minimising the weighted
+/// squared Sampson residuals of `points` (`(point, weight)`); stays in the basin of `e`, unlike
+/// a linear refit, which planar or near-degenerate inlier sets lead astray.
+pub fn refine_essential(
+    e: &Mat3,
+    points: &[(&NormalisedPair, f64)],
+    iterations: usize,
+) -> Option<Mat3> {
+    if points.len() < 6 {
+        return None;
+    }
+    let mut frame = EssentialFrame::of(e)?;
+    let cost_of = |e: &Mat3| -> f64 {
+        points
+            .iter()
+            .map(|(p, w)| w * sampson_residual(e, p).powi(2))
+            .sum()
+    };
+    let zero = [0.0f64; 6];
+    let mut current = frame.essential(&zero);
+    let mut cost = cost_of(&current);
+    let mut lambda = 1e-3;
+    const H: f64 = 1e-7;
+    for _ in 0..iterations {
+        // Numerical Jacobian of the weighted residuals (central differences).
+        let mut jtj = [[0.0f64; 6]; 6];
+        let mut jtr = [0.0f64; 6];
+        let plus: Vec<Mat3> = (0..6)
+            .map(|k| {
+                let mut d = zero;
+                d[k] = H;
+                frame.essential(&d)
+            })
+            .collect();
+        let minus: Vec<Mat3> = (0..6)
+            .map(|k| {
+                let mut d = zero;
+                d[k] = -H;
+                frame.essential(&d)
+            })
+            .collect();
+        for (p, w) in points {
+            let sw = w.sqrt();
+            let r = sw * sampson_residual(&current, p);
+            let j: [f64; 6] = std::array::from_fn(|k| {
+                sw * (sampson_residual(&plus[k], p) - sampson_residual(&minus[k], p)) / (2.0 * H)
+            });
+            for a in 0..6 {
+                jtr[a] += j[a] * r;
+                for b in 0..6 {
+                    jtj[a][b] += j[a] * j[b];
+                }
+            }
+        }
+        let mut improved = false;
+        for _ in 0..6 {
+            let mut m = jtj;
+            for (a, row) in m.iter_mut().enumerate() {
+                row[a] += lambda * (jtj[a][a] + 1e-12);
+            }
+            let Some(delta) = solve6(m, jtr.map(|x| -x)) else {
+                lambda *= 10.0;
+                continue;
+            };
+            let candidate = frame.essential(&delta);
+            let c = cost_of(&candidate);
+            if c < cost {
+                frame = EssentialFrame::of(&candidate)?;
+                current = frame.essential(&zero);
+                cost = c;
+                lambda = (lambda * 0.1).max(1e-12);
+                improved = true;
+                break;
+            }
+            lambda *= 10.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    let norm = current.frobenius();
+    (norm > 0.0 && norm.is_finite()).then(|| current.scale(1.0 / norm))
+}
+
+/// Local optimisation of `e`: Levenberg–Marquardt refinements ([`refine_essential`]) on the
+/// Tukey-weighted inliers of thresholds `m·τ`, `m` from [`LO_FIRST_MULTIPLIER`] down to 1;
+/// returns the best model and its cost (`e` itself when no refinement is better).
 fn local_optimise(e: Mat3, cost: f64, points: &[NormalisedPair], thresh_sq: f64) -> (Mat3, f64) {
     let (mut best, mut best_cost) = (e, cost);
     let mut current = e;
@@ -103,7 +279,7 @@ fn local_optimise(e: Mat3, cost: f64, points: &[NormalisedPair], thresh_sq: f64)
                 (s <= t_sq).then(|| (p, (1.0 - s / t_sq).powi(2)))
             })
             .collect();
-        let Some(refit) = essential_weighted_least_squares(&inliers) else {
+        let Some(refit) = refine_essential(&current, &inliers, LM_ITERATIONS) else {
             break;
         };
         let c = msac_cost(&refit, points, thresh_sq);
