@@ -58,8 +58,14 @@ pub fn sampson_px(f: &Mat3, m: &Correspondence) -> f64 {
     }
 }
 
+/// Confidence of [`ransac_fundamental`]'s adaptive stop.
+const RANSAC_CONFIDENCE: f64 = 0.999;
+/// [`ransac_fundamental`] draws at least this many samples.
+const MIN_RANSAC_ITERATIONS: usize = 50;
+
 /// RANSAC fundamental matrix: the 8-point sample with the most inliers (Sampson distance below
-/// `threshold_px`), refitted on its inliers. Returns F and the inlier flags; `None` when no
+/// `threshold_px`), refitted on its inliers; at most `iterations` samples, fewer once the best
+/// inlier share makes an all-inlier sample certain at 99.9 %. Returns F and the inlier flags; `None` when no
 /// sample gives an F.
 pub fn ransac_fundamental(
     matches: &[Correspondence],
@@ -79,7 +85,11 @@ pub fn ransac_fundamental(
     };
     let mut best: Option<(usize, Mat3)> = None;
     let mut sample = Vec::with_capacity(8);
-    for _ in 0..iterations.max(1) {
+    // Adaptive stop (confidence 0.999): enough samples to draw one all-inlier 8-set.
+    let mut needed = iterations.max(1);
+    let mut done = 0;
+    while done < needed {
+        done += 1;
         sample.clear();
         let mut picked = [usize::MAX; 8];
         let mut k = 0;
@@ -97,6 +107,14 @@ pub fn ransac_fundamental(
         let count = inliers_of(&f).iter().filter(|&&b| b).count();
         if best.as_ref().is_none_or(|(c, _)| count > *c) {
             best = Some((count, f));
+            let w = count as f64 / matches.len() as f64;
+            let p_good = w.powi(8);
+            if p_good >= 1.0 {
+                needed = done;
+            } else if p_good > 0.0 {
+                let k = ((1.0 - RANSAC_CONFIDENCE).ln() / (1.0 - p_good).ln()).ceil();
+                needed = needed.min((k.max(1.0) as usize).max(MIN_RANSAC_ITERATIONS));
+            }
         }
     }
     let (_, f) = best?;

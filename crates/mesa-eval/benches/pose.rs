@@ -30,6 +30,13 @@ fn bench(c: &mut Criterion) {
             estimate_relative_pose(&set.matches, &set.k0, &set.k1, &PoseConfig::default()).unwrap()
         })
     });
+    let lo = PoseConfig {
+        estimator: mesa_eval::EssentialEstimator::LoMsac,
+        ..PoseConfig::default()
+    };
+    c.bench_function("pose_lo_msac_1000_matches_30pct_outliers", |b| {
+        b.iter(|| estimate_relative_pose(&set.matches, &set.k0, &set.k1, &lo).unwrap())
+    });
     let h = Homography::new(
         Mat3([[0.9, 0.1, 20.0], [-0.1, 0.9, 10.0], [1e-5, 0.0, 1.0]]),
         mesa_core::Size::new(640, 480),
