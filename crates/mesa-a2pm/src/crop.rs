@@ -27,12 +27,15 @@ pub struct CropConfig {
     pub crop_size: Size,
 }
 
+/// The default crop size handed to point matchers (MESA's A2PM: 640×640).
+pub const DEFAULT_CROP_SIZE: Size = Size::new(640, 640);
+
 impl Default for CropConfig {
     fn default() -> Self {
         Self {
             mode: CropMode::Arpm,
             spread: 1.2,
-            crop_size: Size::new(640, 640),
+            crop_size: DEFAULT_CROP_SIZE,
         }
     }
 }

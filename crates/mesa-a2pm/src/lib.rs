@@ -12,7 +12,7 @@ pub mod egam;
 pub mod geometric;
 mod merge;
 
-pub use crop::{cut_crop, plan_crop, AreaCrop, CropConfig, CropMode};
+pub use crop::{cut_crop, plan_crop, AreaCrop, CropConfig, CropMode, DEFAULT_CROP_SIZE};
 pub use egam::{egam, AreaVerdict, EgamConfig, EgamResult};
 pub use merge::grid_nms;
 

@@ -34,6 +34,15 @@ pub const GLOBAL_COLLECT_BELOW: f32 = mesa_a2pm::GLOBAL_COLLECT_BELOW;
 /// otherwise.
 pub const EGAM: bool = false;
 
+/// Resolution policy (`docs/a2pm.md`, "Resolution policy"), part 1: the frame areas are found in
+/// (Area Graph, similarity, graph cut). SAM sees the original image (its own 1024 resize); the
+/// A2PM crops are cut from the original image; correspondences are in each image's own frame.
+pub const GRAPH_FRAME: mesa_core::Size = mesa_core::DEFAULT_GRAPH_FRAME;
+
+/// Resolution policy, part 2: the A2PM crop every point matcher is given (ARPM, from the
+/// original pixels; ALIKED resizes it to its 1024 working size).
+pub const CROP_SIZE: mesa_core::Size = mesa_a2pm::DEFAULT_CROP_SIZE;
+
 /// `auto`'s wide attempt: the level of its source areas (level 0 smallest; the first attempt
 /// keeps the preset's). Small areas seen tens of degrees apart rarely have a counterpart whose
 /// box overlaps theirs well.

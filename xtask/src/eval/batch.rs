@@ -62,22 +62,71 @@ pub(super) struct Backend {
     /// `--matcher` of the run (MESA's A2PM point matcher).
     pub matcher: String,
     /// Its output folder under the set's: the similarity name for the first matcher,
-    /// `<similarity>+<matcher>` for the others.
+    /// `<similarity>+<matcher>` for the others, `@<variant>` appended for a `--variant`.
     pub dir_name: String,
+    /// The `--variant` of the run: its name and extra `mesa batch` arguments.
+    pub variant: Option<Variant>,
+}
+
+/// `--variant NAME=ARGS`: one more `mesa batch` run per similarity and matcher with `ARGS`
+/// (split at whitespace) after the common arguments; reported as `<similarity>@NAME`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Variant {
+    /// The name in tables and folder names.
+    pub name: String,
+    /// Extra arguments of `mesa batch`.
+    pub args: Vec<String>,
+}
+
+/// Parses `NAME=ARGS` (`NAME` of letters, digits, `-`, `_`, `.`; `ARGS` may be empty).
+pub(super) fn parse_variant(s: &str) -> std::result::Result<Variant, String> {
+    let (name, args) = s
+        .split_once('=')
+        .ok_or_else(|| format!("--variant {s:?}: expected NAME=ARGS, e.g. egam=\"--egam true\""))?;
+    if name.is_empty()
+        || !name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'))
+    {
+        return Err(format!(
+            "--variant {s:?}: the name must be letters, digits, '-', '_' or '.'"
+        ));
+    }
+    Ok(Variant {
+        name: name.to_string(),
+        args: args.split_whitespace().map(str::to_string).collect(),
+    })
 }
 
 impl Backend {
-    /// The run of `similarity` with the `index`-th point matcher `matcher`.
-    pub(super) fn new(similarity: &str, matcher: &str, index: usize) -> Self {
-        let dir_name = if index == 0 {
+    /// The run of `similarity` with the `index`-th point matcher `matcher` (and `variant`).
+    pub(super) fn new(
+        similarity: &str,
+        matcher: &str,
+        index: usize,
+        variant: Option<&Variant>,
+    ) -> Self {
+        let mut dir_name = if index == 0 {
             similarity.to_string()
         } else {
             format!("{similarity}+{}", matcher.replace([':', '/', '\\'], "_"))
         };
+        if let Some(v) = variant {
+            dir_name = format!("{dir_name}@{}", v.name);
+        }
         Self {
             similarity: similarity.to_string(),
             matcher: matcher.to_string(),
             dir_name,
+            variant: variant.cloned(),
+        }
+    }
+
+    /// The similarity as reported: `<similarity>@<variant>` for a variant.
+    pub(super) fn label(&self) -> String {
+        match &self.variant {
+            Some(v) => format!("{}@{}", self.similarity, v.name),
+            None => self.similarity.clone(),
         }
     }
 }
@@ -118,6 +167,7 @@ pub(super) fn run_backend(
         similarity,
         matcher,
         dir_name,
+        variant,
     } = backend;
     let out_dir = out.join(dir_name);
     if out_dir.exists() {
@@ -144,13 +194,14 @@ pub(super) fn run_backend(
                 .flat_map(|s| ["--segmenter", s.as_str()]),
         )
         .args(&args.mesa_args)
+        .args(variant.iter().flat_map(|v| v.args.iter()))
         .status()
         .with_context(|| format!("starting {}", mesa.display()))?;
     if !status.success() {
         eprintln!("mesa batch ({similarity}) exited with {status}; scoring the pairs it finished");
     }
     let mut run = Run {
-        similarity: similarity.clone(),
+        similarity: backend.label(),
         matcher: matcher.clone(),
         metrics: Vec::new(),
         failed: 0,
@@ -259,7 +310,19 @@ mod tests {
             pair_output_path(Path::new("/o"), line_of(1)),
             Path::new("/o/pair_00002.json")
         );
-        assert_eq!(Backend::new("auto", "xfeat", 0).dir_name, "auto");
-        assert_eq!(Backend::new("auto", "a/b:c", 1).dir_name, "auto+a_b_c");
+        assert_eq!(Backend::new("auto", "xfeat", 0, None).dir_name, "auto");
+        assert_eq!(
+            Backend::new("auto", "a/b:c", 1, None).dir_name,
+            "auto+a_b_c"
+        );
+        let v = parse_variant("egam=--egam true  --global-collect 0").unwrap();
+        assert_eq!(v.args, ["--egam", "true", "--global-collect", "0"]);
+        let b = Backend::new("auto", "xfeat", 1, Some(&v));
+        assert_eq!(b.dir_name, "auto+xfeat@egam");
+        assert_eq!(b.label(), "auto@egam");
+        assert_eq!(parse_variant("plain=").unwrap().args, Vec::<String>::new());
+        for bad in ["noequals", "=x", "a b=c", "x/y=1"] {
+            assert!(parse_variant(bad).is_err(), "{bad}");
+        }
     }
 }

@@ -112,6 +112,12 @@ pub struct Args {
     /// --image-size.
     #[arg(long, value_parser = resize::parse_image_size)]
     pub eval_size: Option<Size>,
+    /// Ablation variants `NAME=ARGS` (repeatable): for every similarity and point matcher, one
+    /// `mesa batch` run per variant with `ARGS` added (e.g. `--variant egam="--egam true"
+    /// --variant no-collect="--global-collect 0"`), reported as `<similarity>@NAME`; the
+    /// plain matchers run once. Without any, one run with no extra arguments.
+    #[arg(long = "variant", value_parser = batch::parse_variant)]
+    pub variants: Vec<batch::Variant>,
     /// Extra arguments for `mesa batch` (after `--`).
     #[arg(last = true)]
     pub mesa_args: Vec<String>,
@@ -325,12 +331,21 @@ fn evaluate_set(
     // `--similarity none`: the plain point matchers only.
     for sim in args.similarity.iter().filter(|s| s.as_str() != "none") {
         for (i, matcher) in matchers.iter().enumerate() {
-            let backend = batch::Backend::new(sim, matcher, i);
-            let r = batch::run_backend(args, mesa, items, &pairs_file, out, &backend)?;
-            if i == 0 {
-                runs.push(r);
+            let variants: Vec<Option<&batch::Variant>> = if args.variants.is_empty() {
+                vec![None]
             } else {
-                point_runs.push(r);
+                args.variants.iter().map(Some).collect()
+            };
+            for variant in variants {
+                let backend = batch::Backend::new(sim, matcher, i, variant);
+                let r = batch::run_backend(args, mesa, items, &pairs_file, out, &backend)?;
+                // The area table: every variant of the first matcher (a variant may change the
+                // areas); the point table: all runs.
+                if i == 0 {
+                    runs.push(r);
+                } else {
+                    point_runs.push(r);
+                }
             }
         }
     }
