@@ -64,7 +64,7 @@ const RANSAC_CONFIDENCE: f64 = 0.999;
 const MIN_RANSAC_ITERATIONS: usize = 50;
 
 /// RANSAC fundamental matrix: the 8-point sample with the most inliers (Sampson distance below
-/// `threshold_px`), refitted on its inliers; at most `iterations` samples, fewer once the best
+/// `threshold_px`), refitted by local optimisation on its inliers; at most `iterations` samples, fewer once the best
 /// inlier share makes an all-inlier sample certain at 99.9 %. Returns F and the inlier flags; `None` when no
 /// sample gives an F.
 pub fn ransac_fundamental(
@@ -118,21 +118,27 @@ pub fn ransac_fundamental(
         }
     }
     let (_, f) = best?;
-    let inl = inliers_of(&f);
-    let inlier_set: Vec<Correspondence> = matches
-        .iter()
-        .zip(&inl)
-        .filter(|(_, &b)| b)
-        .map(|(m, _)| *m)
-        .collect();
-    // Refit on the inliers; keep the refit only when it does not lose support.
-    if let Some(refit) = fundamental_8pt(&inlier_set) {
-        let inl2 = inliers_of(&refit);
-        if inl2.iter().filter(|&&b| b).count() >= inlier_set.len() {
-            return Some((refit, inl2));
+    // Local optimisation (LO-RANSAC's inner least squares): refits on the inliers of a threshold
+    // shrinking from 2× to 1×; a refit is kept while it does not lose support at the threshold.
+    let count = |inl: &[bool]| inl.iter().filter(|&&b| b).count();
+    let mut best_f = f;
+    let mut best_inl = inliers_of(&f);
+    for m in [2.0, 1.5, 1.0] {
+        let wide: Vec<Correspondence> = matches
+            .iter()
+            .filter(|c| sampson_px(&best_f, c) < m * threshold_px)
+            .copied()
+            .collect();
+        let Some(refit) = fundamental_8pt(&wide) else {
+            break;
+        };
+        let inl = inliers_of(&refit);
+        if count(&inl) >= count(&best_inl) {
+            best_f = refit;
+            best_inl = inl;
         }
     }
-    Some((f, inl))
+    Some((best_f, best_inl))
 }
 
 /// Hartley normalisation of side `s`: centroid to the origin, mean distance √2.

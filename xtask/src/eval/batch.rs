@@ -151,6 +151,24 @@ pub(super) struct Run {
     pub points: Vec<PointPair>,
     /// Area matches per finished pair (with or without dense GT).
     pub match_counts: Vec<usize>,
+    /// EGAM's verdicts on the area matches of pairs with dense GT: `[right, wrong]` (AOR ≥ 0.6
+    /// or not) × `[kept, rejected, unjudged]`.
+    pub egam_verdicts: [[usize; 3]; 2],
+}
+
+impl Run {
+    /// The line of EGAM's verdicts against the GT, when EGAM judged any area with GT.
+    pub fn egam_line(&self) -> Option<String> {
+        let [r, w] = self.egam_verdicts;
+        if r[1] + r[2] + w[1] + w[2] == 0 {
+            return None;
+        }
+        Some(format!(
+            "  EGAM ({}, {}): right areas (AOR ≥ 0.6) kept {} / rejected {} / unjudged {}; \
+             wrong areas kept {} / rejected {} / unjudged {}",
+            self.similarity, self.matcher, r[0], r[1], r[2], w[0], w[1], w[2]
+        ))
+    }
 }
 
 /// Runs `mesa batch` of `backend` over the pairs file of `items` into `out/<dir_name>` (the
@@ -210,6 +228,7 @@ pub(super) fn run_backend(
         timings: Default::default(),
         points: Vec::new(),
         match_counts: Vec::new(),
+        egam_verdicts: [[0; 3]; 2],
     };
     for (i, item) in items.iter().enumerate() {
         let path = pair_output_path(&out_dir, line_of(i));
@@ -221,8 +240,20 @@ pub(super) fn run_backend(
         let matches = file.boxes();
         run.match_counts.push(matches.len());
         if let Some(gt) = &item.gt {
-            run.metrics
-                .push((item.name.clone(), evaluate_area_pair(gt.as_ref(), &matches)));
+            let metrics = evaluate_area_pair(gt.as_ref(), &matches);
+            if let Some(points) = &file.points {
+                for (i, a) in metrics.aors.iter().enumerate() {
+                    let verdict = if points.rejected_areas.contains(&i) {
+                        1
+                    } else if points.unjudged_areas.contains(&i) {
+                        2
+                    } else {
+                        0
+                    };
+                    run.egam_verdicts[usize::from(a.aor < 0.6)][verdict] += 1;
+                }
+            }
+            run.metrics.push((item.name.clone(), metrics));
         }
         let stats = &file.stats;
         let calls = stats.similarity_calls as f64;

@@ -360,6 +360,9 @@ fn evaluate_set(
     }
     if !args.no_points {
         let mesa_runs: Vec<&batch::Run> = runs.iter().chain(&point_runs).collect();
+        for line in mesa_runs.iter().filter_map(|r| r.egam_line()) {
+            let _ = writeln!(text, "{line}");
+        }
         let (t, pv) = points::compare(mesa, items, out, &mesa_runs)?;
         text.push_str(&t);
         v["points"] = pv;
