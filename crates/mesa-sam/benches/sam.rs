@@ -56,7 +56,9 @@ fn bench(c: &mut Criterion) {
     });
     if std::env::var_os("MESA_SAM_BENCH_FULL").is_some() {
         let gen = AutomaticMaskGenerator::new(&sam, AmgOptions::exact());
-        g.bench_function("amg_exact_32x32", |b| b.iter(|| gen.generate(&img).unwrap()));
+        g.bench_function("amg_exact_32x32", |b| {
+            b.iter(|| gen.generate(&img).unwrap())
+        });
     }
     g.finish();
     let images: Vec<(String, RgbImage)> = match std::env::var("MESA_SAM_BENCH_IMAGES") {

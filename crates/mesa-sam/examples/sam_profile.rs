@@ -13,7 +13,9 @@
 use std::time::Instant;
 
 use mesa_core::RgbImage;
-use mesa_sam::{AmgOptions, AmgStats, AutomaticMaskGenerator, MaskOutput, MobileSam, SamMask, SamMode};
+use mesa_sam::{
+    AmgOptions, AmgStats, AutomaticMaskGenerator, MaskOutput, MobileSam, SamMask, SamMode,
+};
 use tch::Device;
 
 fn synthetic(w: u32, h: u32) -> RgbImage {
@@ -191,7 +193,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let t = Instant::now();
             let _ = sam.decode(&emb, Some((&c, &l)), None, MaskOutput::Multi)?;
             let dec_ms = t.elapsed().as_secs_f64() * 1e3;
-            println!("  encoder {enc_ms:.0} ms, decoder {dec_ms:.0} ms per 64 points (all upscaled)");
+            println!(
+                "  encoder {enc_ms:.0} ms, decoder {dec_ms:.0} ms per 64 points (all upscaled)"
+            );
         }
         let exact = if compare || mode == SamMode::Exact {
             let opts = AmgOptions {

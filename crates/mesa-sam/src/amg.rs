@@ -27,7 +27,9 @@ use crate::SamError;
 
 /// How the automatic generator chooses its point prompts (`exact` or `fast`; serde and
 /// [`FromStr`] take the lowercase names).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum SamMode {
     /// Every point of the `points_per_side²` grid prompts the decoder, as SAM's
@@ -82,7 +84,7 @@ pub struct AmgOptions {
     /// Points per side of the prompt grid (32: 1024 points); in the fast mode the lattice the
     /// prompts are taken from.
     pub points_per_side: usize,
-    /// Fast mode: points per side of the first, coarse sub-grid of the lattice (8); rounded to
+    /// Fast mode: points per side of the first, coarse sub-grid of the lattice (4); rounded to
     /// a stride of the lattice (`points_per_side / fast_coarse_points_per_side`).
     pub fast_coarse_points_per_side: usize,
     /// Fast mode: most decoder prompts per crop (96), coarse grid included.
@@ -119,7 +121,7 @@ impl Default for AmgOptions {
         Self {
             mode: SamMode::Fast,
             points_per_side: 32,
-            fast_coarse_points_per_side: 8,
+            fast_coarse_points_per_side: 4,
             fast_max_prompts: 96,
             points_per_batch: 32,
             pred_iou_thresh: 0.88,
@@ -195,6 +197,14 @@ pub struct AmgProgress {
 
 /// A progress callback ([`AutomaticMaskGenerator::with_progress`]).
 pub type ProgressFn<'a> = dyn Fn(AmgProgress) + Send + Sync + 'a;
+
+/// Fast mode: a prompt's smallest kept mask marks lattice points covered everywhere when it
+/// is smaller than this share of the crop, else only in the prompt's own cell (measured on
+/// four images against 0 % and 20 %: docs/sam.md).
+const FAST_GLOBAL_COVER_MAX_AREA: f64 = 0.05;
+/// Fast mode: a smallest kept mask covering at least this share of the crop (the whole
+/// scene) marks nothing covered.
+const FAST_COVER_MAX_AREA: f64 = 0.5;
 
 /// One generated mask with SAM's record fields.
 #[derive(Debug, Clone, PartialEq)]
@@ -419,8 +429,7 @@ impl<'a> AutomaticMaskGenerator<'a> {
         if w == 0 || h == 0 {
             return Err(SamError::Input(format!("image of {w}x{h} pixels is empty")));
         }
-        let _span =
-            tracing::info_span!("sam.amg", width = w, height = h, mode = %o.mode).entered();
+        let _span = tracing::info_span!("sam.amg", width = w, height = h, mode = %o.mode).entered();
         let _guard = tch::no_grad_guard();
         let frame = Size::new(w, h);
         let crops = generate_crop_boxes(h, w, o.crop_n_layers, o.crop_overlap_ratio);
@@ -430,8 +439,14 @@ impl<'a> AutomaticMaskGenerator<'a> {
             let n_side = (o.points_per_side as f64
                 / (o.crop_n_points_downscale_factor.max(1) as f64).powi(layer as i32))
                 as usize;
-            let masks =
-                self.process_crop(image, crop, n_side.max(1), frame, (k, crops.len()), &mut stats)?;
+            let masks = self.process_crop(
+                image,
+                crop,
+                n_side.max(1),
+                frame,
+                (k, crops.len()),
+                &mut stats,
+            )?;
             let area = ((crop[2] - crop[0]) * (crop[3] - crop[1])) as f32;
             crop_areas.extend(std::iter::repeat_n(area, masks.len()));
             all.extend(masks);
@@ -548,27 +563,33 @@ impl<'a> AutomaticMaskGenerator<'a> {
                 loop {
                     let picks = lattice.uncovered(stride, budget);
                     for batch in picks.chunks(o.points_per_batch) {
-                        let pts: Vec<[f64; 2]> =
-                            batch.iter().map(|&i| lattice.points[i]).collect();
+                        let pts: Vec<[f64; 2]> = batch.iter().map(|&i| lattice.points[i]).collect();
                         let before = cands.len();
                         run(&pts, &mut cands, stats)?;
                         let t = Instant::now();
                         for &i in batch {
                             lattice.tried[i] = true;
                         }
-                        // Each prompt's smallest kept mask marks its points covered: its
-                        // larger masks hold objects a point inside them may split further.
+                        // Each prompt's smallest kept mask marks the points it contains as
+                        // covered: everywhere when it is small, in the prompt's own cell when
+                        // larger, nowhere when it is most of the crop (a large mask, or the
+                        // prompt's larger masks, can hold objects a point inside splits off).
                         let new = &cands[before..];
-                        for (k, c) in new.iter().enumerate() {
+                        let small = FAST_GLOBAL_COVER_MAX_AREA * (cw * ch) as f64;
+                        let huge = FAST_COVER_MAX_AREA * (cw * ch) as f64;
+                        for &i in batch {
+                            let p = lattice.points[i];
                             let finest = new
                                 .iter()
-                                .filter(|o| o.point == c.point)
-                                .all(|o| o.mask.pixel_count() >= c.mask.pixel_count());
-                            let first = !new[..k].iter().any(|o| {
-                                o.point == c.point && o.mask.pixel_count() == c.mask.pixel_count()
-                            });
-                            if finest && first {
-                                lattice.cover(&c.mask);
+                                .filter(|c| c.point == p)
+                                .min_by_key(|c| c.mask.pixel_count());
+                            if let Some(c) = finest {
+                                let area = c.mask.pixel_count() as f64;
+                                if area < small {
+                                    lattice.cover(&c.mask);
+                                } else if area < huge {
+                                    lattice.cover_near(&c.mask, i, stride / 2);
+                                }
                             }
                         }
                         stats.postprocess += t.elapsed();
@@ -752,6 +773,19 @@ impl Lattice {
             pixels,
             tried: vec![false; len],
             covered: vec![false; len],
+        }
+    }
+
+    /// Marks the points inside `mask` (image frame) at most `radius` rows and columns from
+    /// point `center` as covered.
+    fn cover_near(&mut self, mask: &Mask, center: usize, radius: usize) {
+        let n = self.n;
+        let (r, c) = (center / n, center % n);
+        for rr in r.saturating_sub(radius)..(r + radius + 1).min(n) {
+            for cc in c.saturating_sub(radius)..(c + radius + 1).min(n) {
+                let (x, y) = self.pixels[rr * n + cc];
+                self.covered[rr * n + cc] |= mask.get(x, y);
+            }
         }
     }
 
@@ -962,7 +996,16 @@ mod tests {
         }
         // A mask over the left half (x < 40) of the 80×80 crop covers lattice columns 0–3.
         let frame = Size::new(80, 80);
-        let left = Mask::from_fn(frame, PixelBox { x0: 0, y0: 0, x1: 80, y1: 80 }, |x, _| x < 40);
+        let left = Mask::from_fn(
+            frame,
+            PixelBox {
+                x0: 0,
+                y0: 0,
+                x1: 80,
+                y1: 80,
+            },
+            |x, _| x < 40,
+        );
         l.cover(&left);
         assert!(l.covered[0] && l.covered[3] && !l.covered[4]);
         // Stride 2: rows and columns 1, 3, 5, 7, right half only.

@@ -28,8 +28,8 @@ pub mod segmenter;
 pub mod weights;
 
 pub use amg::{
-    to_masks, AmgOptions, AmgProgress, AmgStats, AutomaticMaskGenerator, ProgressFn, SamMask, SamMode,
-    UnknownSamMode,
+    to_masks, AmgOptions, AmgProgress, AmgStats, AutomaticMaskGenerator, ProgressFn, SamMask,
+    SamMode, UnknownSamMode,
 };
 pub use decoder::MaskOutput;
 pub use error::SamError;

@@ -594,18 +594,21 @@ mod tests {
                 let l = logits.get(k as i64);
                 let count = |t: f64| l.gt(t).sum(Kind::Int64).int64_value(&[]) as u64;
                 assert_eq!((g.above_hi, g.above_lo), (count(1.0), count(-1.0)));
-                let full: Vec<bool> = Vec::<u8>::try_from(l.gt(0.0).to_kind(Kind::Uint8).reshape([-1]))
-                    .unwrap()
-                    .into_iter()
-                    .map(|v| v != 0)
-                    .collect();
+                let full: Vec<bool> =
+                    Vec::<u8>::try_from(l.gt(0.0).to_kind(Kind::Uint8).reshape([-1]))
+                        .unwrap()
+                        .into_iter()
+                        .map(|v| v != 0)
+                        .collect();
                 match g.bbox {
                     None => assert!(full.iter().all(|&b| !b)),
                     Some([x0, y0, x1, y1]) => {
                         let (x0, y0, x1, y1) = (x0 as usize, y0 as usize, x1 as usize, y1 as usize);
                         let mut want = Vec::new();
                         for r in y0..=y1 {
-                            want.extend_from_slice(&full[r * w as usize + x0..=r * w as usize + x1]);
+                            want.extend_from_slice(
+                                &full[r * w as usize + x0..=r * w as usize + x1],
+                            );
                         }
                         assert_eq!(g.bits, want, "{h}x{w} mask {k}");
                         assert_eq!(

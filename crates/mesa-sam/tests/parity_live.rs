@@ -106,7 +106,11 @@ fn exact_mode_matches_a_reference_file() {
     let v = common::read_tensors(Path::new(&path));
     let img = common::image_of(&v);
     if let Some(p) = std::env::var_os("MESA_SAM_REFERENCE_IMAGE") {
-        assert_eq!(load_rgb(Path::new(&p)), img, "mesa-image decodes other pixels");
+        assert_eq!(
+            load_rgb(Path::new(&p)),
+            img,
+            "mesa-image decodes other pixels"
+        );
     }
     let got = AutomaticMaskGenerator::new(&sam, AmgOptions::exact())
         .generate(&img)
