@@ -86,21 +86,9 @@ pub fn essential_weighted_least_squares(points: &[(&NormalisedPair, f64)]) -> Op
     project_to_essential(&e)
 }
 
-/// Signed Sampson residual `x1ᵀ E x0 / ‖(E x0)₁,₂, (Eᵀ x1)₁,₂‖`.
+/// Signed Sampson residual `x1ᵀ E x0 / √d` ([`crate::pose::sampson_parts`]).
 fn sampson_residual(e: &Mat3, p: &NormalisedPair) -> f64 {
-    let m = &e.0;
-    let (x0, y0, x1, y1) = (p[0], p[1], p[2], p[3]);
-    let ex0 = [
-        m[0][0] * x0 + m[0][1] * y0 + m[0][2],
-        m[1][0] * x0 + m[1][1] * y0 + m[1][2],
-        m[2][0] * x0 + m[2][1] * y0 + m[2][2],
-    ];
-    let etx1 = [
-        m[0][0] * x1 + m[1][0] * y1 + m[2][0],
-        m[0][1] * x1 + m[1][1] * y1 + m[2][1],
-    ];
-    let r = x1 * ex0[0] + y1 * ex0[1] + ex0[2];
-    let d = ex0[0] * ex0[0] + ex0[1] * ex0[1] + etx1[0] * etx1[0] + etx1[1] * etx1[1];
+    let (r, d) = crate::pose::sampson_parts(e, p);
     if d > 0.0 {
         r / d.sqrt()
     } else {

@@ -119,8 +119,9 @@ pub fn pose_error(estimate: &RigidTransform, ground_truth: &RigidTransform) -> P
     }
 }
 
-/// Sampson error (squared, normalised units) of `x1ᵀ E x0`, as OpenCV's `EMEstimatorCallback`.
-pub fn sampson_sq(e: &Mat3, p: &NormalisedPair) -> f64 {
+/// The algebraic residual `r = x1ᵀ E x0` and the Sampson denominator
+/// `d = (E x0)₁² + (E x0)₂² + (Eᵀ x1)₁² + (Eᵀ x1)₂²` of a correspondence.
+pub(crate) fn sampson_parts(e: &Mat3, p: &NormalisedPair) -> (f64, f64) {
     let m = &e.0;
     let (x0, y0, x1, y1) = (p[0], p[1], p[2], p[3]);
     let ex0 = [
@@ -134,6 +135,12 @@ pub fn sampson_sq(e: &Mat3, p: &NormalisedPair) -> f64 {
     ];
     let r = x1 * ex0[0] + y1 * ex0[1] + ex0[2];
     let d = ex0[0] * ex0[0] + ex0[1] * ex0[1] + etx1[0] * etx1[0] + etx1[1] * etx1[1];
+    (r, d)
+}
+
+/// Sampson error (squared, normalised units) of `x1ᵀ E x0`, as OpenCV's `EMEstimatorCallback`.
+pub fn sampson_sq(e: &Mat3, p: &NormalisedPair) -> f64 {
+    let (r, d) = sampson_parts(e, p);
     r * r / d
 }
 
