@@ -108,6 +108,18 @@ const CONFIGS: &[Config] = &[
         ],
     },
     Config {
+        name: "auto + A2PM with XFeat + LighterGlue and EGAM (--points --egam true)",
+        args: &[
+            "--similarity",
+            "auto",
+            "--points",
+            "--matcher",
+            "xfeat-lighterglue",
+            "--egam",
+            "true",
+        ],
+    },
+    Config {
         name: "auto + A2PM with ALIKED + LightGlue (--points)",
         args: &[
             "--similarity",
@@ -119,8 +131,9 @@ const CONFIGS: &[Config] = &[
     },
 ];
 
-/// The configurations timed on the wide pair (the first is the default).
-const WIDE_CONFIGS: &[usize] = &[0, 2];
+/// The configurations timed on the wide pair (the first is the default; then `learned`, and
+/// A2PM with XFeat + LighterGlue without and with EGAM).
+const WIDE_CONFIGS: &[usize] = &[0, 2, 9, 10];
 
 const STAGES: &[&str] = &[
     "graphs",

@@ -4,10 +4,9 @@
 //! geometry of the right ones.
 //!
 //! 1. **Per area**: a fundamental matrix `F_i` by RANSAC on the area's matches (image frames,
-//!    Sampson distance < `f_threshold_px`, refitted on the inliers); an area with fewer than
-//!    `min_area_matches` matches or inliers is *unjudged* (its matches are dropped, as the
-//!    reference drops them). Its *self distance* `d_i` is the mean squared Sampson distance of its
-//!    inliers under `F_i`.
+//!    Sampson distance < `f_threshold_px`, local optimisation on the inliers). An area with at
+//!    least `min_area_matches` matches and inliers is *judged*; its *self distance* `d_i` is the
+//!    mean squared Sampson distance of its inliers under `F_i`.
 //! 2. **Reference geometry**: the candidates are a RANSAC F of the pooled inliers of all judged
 //!    areas and every `F_i`; each is scored by the median squared Sampson distance of the pooled
 //!    inliers, and the best is the reference. (The authors keep each area whose own `F_i` gives a
@@ -16,16 +15,17 @@
 //!    ill-conditioned away from its region, which rejects right areas too (seen on rendered
 //!    scenes). The median and the best-conditioned reference keep the idea — every area is
 //!    judged by the geometry of the other areas' inliers — without either failure.)
-//! 3. **Rejection**: an area is kept when the median squared Sampson distance of its inliers under
-//!    the reference is ≤ `α · mean(d)` (α = 3.5, the reference's value); an area whose own `F_i`
-//!    is the reference is kept.
-//! 4. **Collection**: one F is fitted (RANSAC, `f_threshold_px`) to the kept areas' inliers; the
-//!    whole-image matches whose squared Sampson distance is ≤ `collect_factor · d̄` (d̄ the mean
-//!    over that fit's inliers; factor 2 as the reference's `filter_corrs_by_F`) join the kept
-//!    areas' inliers.
+//! 3. **Rejection**: an area is kept when the median squared Sampson distance under the
+//!    reference of its inliers (judged areas) or of all its matches (areas too sparse for an F of
+//!    their own) is ≤ `α · mean(d)` (α = 3.5, the reference's value); an area whose own `F_i` is
+//!    the reference is kept. (The authors drop sparse areas unseen; with a sparse matcher on
+//!    wide pairs — LighterGlue finds 10–20 matches in many crops — that dropped most areas.)
+//! 4. **Collection**: one F is fitted to the kept areas' inliers; the matches of kept sparse
+//!    areas and the whole-image matches within `collect_threshold_px` (Sampson distance) of it
+//!    join the kept areas' inliers. (The authors' bound, 2 × the mean squared distance of the
+//!    fit's inliers, kept 12 of 217 whole-image matches on a wide ScanNet pair.)
 //!
-//! Without any judged area the whole-image matches are returned unfiltered (the reference's
-//! behaviour with no area matches).
+//! Without any judged area nothing is judged: every match passes.
 
 use mesa_core::Correspondence;
 use serde::{Deserialize, Serialize};
@@ -44,9 +44,10 @@ pub struct EgamConfig {
     /// F fit: 1 px in its 640×480 evaluation frame); scaled by the images' size
     /// ([`threshold_scale`]) so that EGAM judges a pair the same at any resolution.
     pub f_threshold_px: f64,
-    /// Whole-image matches within `collect_factor ·` the kept areas' mean squared Sampson
-    /// distance are collected (the reference: 2).
-    pub collect_factor: f64,
+    /// Whole-image matches (and the matches of kept areas too sparse for a geometry of their
+    /// own) within this Sampson distance of the kept areas' common F are collected, pixels of a
+    /// 640×480 image (scaled as `f_threshold_px`).
+    pub collect_threshold_px: f64,
     /// RANSAC iterations per fit (8-point samples).
     pub iterations: usize,
     /// Seed of the deterministic sampler.
@@ -59,7 +60,7 @@ impl Default for EgamConfig {
             alpha: 3.5,
             min_area_matches: 20,
             f_threshold_px: 1.0,
-            collect_factor: 2.0,
+            collect_threshold_px: 3.0,
             iterations: 1000,
             seed: 0,
         }
@@ -175,12 +176,18 @@ pub fn egam(
     let judged: Vec<usize> = (0..fits.len()).filter(|&i| fits[i].is_some()).collect();
     let mut verdicts = vec![AreaVerdict::Unjudged; areas.len()];
     if judged.is_empty() {
+        // No area has enough matches for a geometry: nothing to judge by, everything passes.
+        let matches: Vec<Correspondence> = areas
+            .iter()
+            .flat_map(|a| a.iter().copied())
+            .chain(global.iter().copied())
+            .collect();
         return EgamResult {
             verdicts,
             reference_area: None,
             mean_self_distance_px2: None,
             collected: global.len(),
-            matches: global.to_vec(),
+            matches,
         };
     }
     let fit = |i: usize| fits[i].as_ref();
@@ -214,47 +221,59 @@ pub fn egam(
             reference = Some((area, f, s));
         }
     }
+    let Some((reference_area, f_ref, _)) = reference else {
+        // Unreachable with a judged area (its own F is a candidate); keep everything.
+        return EgamResult {
+            verdicts,
+            reference_area: None,
+            mean_self_distance_px2: Some(mean_self),
+            collected: 0,
+            matches: areas.iter().flat_map(|a| a.iter().copied()).collect(),
+        };
+    };
     let limit = config.alpha * mean_self;
-    let mut kept_inliers: Vec<Correspondence> = Vec::new();
-    let reference_area = reference.as_ref().and_then(|r| r.0);
-    if let Some((_, f_ref, _)) = &reference {
-        for &i in &judged {
-            let Some(a) = fit(i) else { continue };
-            let consistency = median(a.inliers.iter().map(|m| sq(f_ref, m)).collect());
-            verdicts[i] = if Some(i) == reference_area || consistency <= limit {
-                kept_inliers.extend_from_slice(&a.inliers);
-                AreaVerdict::Kept
-            } else {
-                AreaVerdict::Rejected
-            };
-            tracing::debug!(area = i, consistency, limit, verdict = ?verdicts[i], "egam");
+    // Judged areas keep their own inliers; areas with too few matches for a geometry of their
+    // own are judged by the reference alone and keep their matches near it.
+    let mut kept: Vec<Correspondence> = Vec::new();
+    let mut sparse_kept: Vec<usize> = Vec::new();
+    for (i, area) in areas.iter().enumerate() {
+        // A judged area is judged by its own inliers, a sparse one by all its matches.
+        let own: &[Correspondence] = fit(i).map_or(area, |a| a.inliers.as_slice());
+        let finite: Vec<f64> = own
+            .iter()
+            .map(|m| sq(&f_ref, m))
+            .filter(|d| d.is_finite())
+            .collect();
+        if finite.is_empty() {
+            continue;
+        }
+        let consistency = median(finite);
+        let keep = Some(i) == reference_area || consistency <= limit;
+        verdicts[i] = if keep {
+            AreaVerdict::Kept
+        } else {
+            AreaVerdict::Rejected
+        };
+        tracing::debug!(area = i, consistency, limit, verdict = ?verdicts[i], "egam");
+        match (keep, fit(i)) {
+            (true, Some(a)) => kept.extend_from_slice(&a.inliers),
+            (true, None) => sparse_kept.push(i),
+            (false, _) => {}
         }
     }
-    // Collection: whole-image matches consistent with the kept areas' common geometry.
-    let mut collected = 0;
-    let mut matches = kept_inliers.clone();
-    if !global.is_empty() {
-        if let Some((f, inl)) =
-            ransac_fundamental(&kept_inliers, threshold_px, config.iterations, config.seed)
-        {
-            let inl_d: Vec<f64> = kept_inliers
-                .iter()
-                .zip(&inl)
-                .filter(|(_, &k)| k)
-                .map(|(m, _)| sq(&f, m))
-                .collect();
-            if !inl_d.is_empty() {
-                let mean = inl_d.iter().sum::<f64>() / inl_d.len() as f64;
-                let bound = config.collect_factor * mean;
-                for m in global {
-                    if sq(&f, m) <= bound {
-                        matches.push(*m);
-                        collected += 1;
-                    }
-                }
-            }
-        }
+    // The common geometry of the kept areas: sparse areas' matches and whole-image matches are
+    // collected within `collect_threshold_px` of it.
+    let common = ransac_fundamental(&kept, threshold_px, config.iterations, config.seed)
+        .map_or(f_ref, |(f, _)| f);
+    let bound = config.collect_threshold_px * threshold_scale;
+    let near = |m: &Correspondence| sampson_px(&common, m) <= bound;
+    let mut matches = kept;
+    for &i in &sparse_kept {
+        matches.extend(areas[i].iter().filter(|m| near(m)).copied());
     }
+    let before = matches.len();
+    matches.extend(global.iter().filter(|m| near(m)).copied());
+    let collected = matches.len() - before;
     EgamResult {
         verdicts,
         reference_area,
@@ -332,7 +351,7 @@ mod tests {
                 AreaVerdict::Kept,
                 AreaVerdict::Rejected,
                 AreaVerdict::Kept,
-                AreaVerdict::Unjudged,
+                AreaVerdict::Kept,
                 AreaVerdict::Kept
             ]
         );
@@ -343,13 +362,40 @@ mod tests {
     }
 
     #[test]
-    fn without_judged_areas_the_global_matches_pass() {
+    fn without_judged_areas_every_match_passes() {
         let global = area_matches((0.0, 0.0, 5.0), 50, 0.3, 8);
         let few = area_matches((0.5, 0.5, 5.0), 5, 0.3, 9);
         let r = egam(&[&few], &global, 1.0, &EgamConfig::default());
         assert_eq!(r.verdicts, vec![AreaVerdict::Unjudged]);
-        assert_eq!(r.matches.len(), 50);
+        assert_eq!(r.matches.len(), 55);
         assert_eq!(r.reference_area, None);
+    }
+
+    #[test]
+    fn sparse_areas_are_judged_by_the_reference() {
+        let a = area_matches((-1.0, -0.5, 5.0), 120, 0.3, 12);
+        let b = area_matches((1.0, 0.5, 6.0), 150, 0.3, 13);
+        let sparse_right = area_matches((0.0, 0.0, 4.0), 12, 0.3, 14);
+        let sparse_wrong = wrong_area(12, 15);
+        let areas: Vec<&[Correspondence]> = vec![&a, &sparse_right, &b, &sparse_wrong];
+        let r = egam(&areas, &[], 1.0, &EgamConfig::default());
+        use AreaVerdict::*;
+        assert_eq!(r.verdicts, vec![Kept, Kept, Kept, Rejected]);
+        // The sparse right area's matches are collected.
+        let from_sparse = r
+            .matches
+            .iter()
+            .filter(|m| sparse_right.iter().any(|s| s.x0 == m.x0 && s.y0 == m.y0))
+            .count();
+        assert!(from_sparse >= 10, "{from_sparse}");
+    }
+
+    #[test]
+    fn thresholds_scale_with_the_image_diagonal() {
+        use mesa_core::Size;
+        assert!((threshold_scale(Size::new(640, 480), Size::new(640, 480)) - 1.0).abs() < 1e-12);
+        let s = threshold_scale(Size::new(1296, 968), Size::new(1296, 968));
+        assert!((s - 2.0225).abs() < 1e-3, "{s}");
     }
 
     #[test]

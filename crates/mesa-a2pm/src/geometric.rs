@@ -274,8 +274,9 @@ mod tests {
         let r = egam(&areas, &[], 1.0, &EgamConfig::default());
         use AreaVerdict::*;
         assert_eq!(r.verdicts, vec![Kept, Rejected, Kept, Kept]);
-        // Too few matches: unjudged.
+        // Too few matches and no other area: nothing to judge by.
         let r = egam(&[&set.matches[..10]], &[], 1.0, &EgamConfig::default());
         assert_eq!(r.verdicts, vec![Unjudged]);
+        assert_eq!(r.matches.len(), 10);
     }
 }
