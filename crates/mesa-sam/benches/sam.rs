@@ -37,6 +37,7 @@ fn bench(c: &mut Criterion) {
         return;
     }
     mesa_sam::set_cpu_threads(2);
+    mesa_sam::retain_freed_memory();
     let sam = MobileSam::load(None, Device::Cpu).expect("weights");
     let img = scene(640, 480);
     let mut g = c.benchmark_group("mobile_sam_640x480_2threads");

@@ -3,6 +3,8 @@
 //! [--mode exact|fast] [--points-per-side N] [--points-per-batch N] [--repeat N]
 //! [--fast COARSE:BUDGET,...] [--compare]`.
 //!
+//! The allocator keeps freed memory as `SamSegmenter::load` makes it
+//! (`mesa_sam::retain_freed_memory`; `MESA_SAM_GLIBC_DEFAULTS=1`: glibc's defaults).
 //! Without IMAGE a synthetic 640×480 image is used. For each image prints the encoder time,
 //! the decoder time per batch (first image only), the generation in `--mode` (default fast)
 //! with its time per stage, and the peak resident memory (`VmHWM`). With `--compare` the exact
@@ -153,6 +155,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         i += step;
     }
     mesa_sam::set_cpu_threads(threads);
+    if std::env::var_os("MESA_SAM_GLIBC_DEFAULTS").is_none() {
+        mesa_sam::retain_freed_memory();
+    }
     let t = Instant::now();
     let sam = MobileSam::load(None, Device::Cpu)?;
     println!(

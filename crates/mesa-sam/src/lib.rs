@@ -17,6 +17,7 @@
 //! bottom and right. Coordinates are in original-image pixels, `(x, y)`.
 #![warn(missing_docs)]
 
+mod alloc;
 pub mod amg;
 pub mod decoder;
 pub mod encoder;
@@ -27,6 +28,7 @@ pub mod sam;
 pub mod segmenter;
 pub mod weights;
 
+pub use alloc::retain_freed_memory;
 pub use amg::{
     to_masks, AmgOptions, AmgProgress, AmgStats, AutomaticMaskGenerator, ProgressFn, SamMask,
     SamMode, UnknownSamMode,

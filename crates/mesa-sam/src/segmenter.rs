@@ -5,7 +5,9 @@ use std::path::Path;
 use mesa_core::{CoreError, Masks, RgbImage, Segment, Size};
 use tch::Device;
 
-use crate::{to_masks, AmgOptions, AutomaticMaskGenerator, MobileSam, SamError, SamMask};
+use crate::{
+    to_masks, AmgOptions, AutomaticMaskGenerator, MobileSam, ProgressFn, SamError, SamMask,
+};
 
 /// MobileSAM's automatic mask generator giving masks in a graph frame.
 ///
@@ -22,13 +24,15 @@ pub struct SamSegmenter {
 }
 
 impl SamSegmenter {
-    /// Loads MobileSAM from `weights` (`None`: the default location) on `device`.
+    /// Loads MobileSAM from `weights` (`None`: the default location) on `device`, and makes
+    /// the process keep freed memory for reuse ([`crate::retain_freed_memory`]).
     pub fn load(
         weights: Option<&Path>,
         device: Device,
         options: AmgOptions,
         graph_frame: Size,
     ) -> Result<Self, SamError> {
+        crate::retain_freed_memory();
         Ok(Self::new(
             MobileSam::load(weights, device)?,
             options,
@@ -68,6 +72,15 @@ impl SamSegmenter {
 
     /// The masks of `image` in the graph frame (ordered as the generator returns them).
     pub fn segment(&self, image: &RgbImage) -> Result<Masks, SamError> {
+        self.segment_with_progress(image, None)
+    }
+
+    /// [`SamSegmenter::segment`] calling `progress` after every decoder batch.
+    pub fn segment_with_progress(
+        &self,
+        image: &RgbImage,
+        progress: Option<&ProgressFn<'_>>,
+    ) -> Result<Masks, SamError> {
         let _span = tracing::info_span!(
             "sam_segment",
             w = image.width(),
@@ -75,7 +88,11 @@ impl SamSegmenter {
             mode = %self.options.mode
         )
         .entered();
-        let records = self.generate(image)?;
+        let mut generator = AutomaticMaskGenerator::new(&self.model, self.options.clone());
+        if let Some(f) = progress {
+            generator = generator.with_progress(f);
+        }
+        let records = generator.generate(image)?;
         let mut masks = to_masks(&records, image.size()).resized(self.graph_frame);
         // A sliver can vanish at graph-frame resolution; the Area Graph wants no empty areas.
         masks.entries.retain(|e| !e.mask.is_empty());
