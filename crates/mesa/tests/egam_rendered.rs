@@ -1,9 +1,10 @@
 //! EGAM on a rendered scene (exact depth and pose): XFeat + LighterGlue matches points inside
 //! right area matches (instance masks of the same objects in both views, found by the GT warp)
 //! and inside two known wrong ones: an object of view 0 paired with a different object of view 1
-//! (LighterGlue finds few matches there), and a look-alike wrong match whose crops get the point
-//! matches of another area's crops (many matches, as repeated structure gives, with the wrong
-//! geometry). EGAM must drop the first, reject the second and keep the right ones. Needs the
+//! (LighterGlue finds few matches there: too few for an F of its own, it is judged by the others'
+//! geometry), and a look-alike wrong match whose crops get the point matches of another area's
+//! crops (many matches, as repeated structure gives, with the wrong geometry). EGAM must reject
+//! both and keep every right one. Needs the
 //! XFeat and LighterGlue weights (skipped loudly without them, failed under
 //! `MESA_REQUIRE_ASSETS`).
 
@@ -167,7 +168,7 @@ fn egam_rejects_a_wrong_area_match_and_keeps_the_right_ones() {
         .filter(|i| !points.rejected_areas.contains(i) && !points.unjudged_areas.contains(i))
         .count();
     assert!(
-        kept_right >= wrong_index - 1,
+        kept_right == wrong_index,
         "right area matches must be kept: rejected {:?}, unjudged {:?}",
         points.rejected_areas,
         points.unjudged_areas
