@@ -54,10 +54,13 @@ pub struct EgamConfig {
     pub seed: u64,
 }
 
+/// The default rejection factor α (the reference's 3.5).
+pub const DEFAULT_ALPHA: f64 = 3.5;
+
 impl Default for EgamConfig {
     fn default() -> Self {
         Self {
-            alpha: 3.5,
+            alpha: DEFAULT_ALPHA,
             min_area_matches: 20,
             f_threshold_px: 1.0,
             collect_threshold_px: 3.0,

@@ -201,6 +201,18 @@ pub struct MatchOptions {
     #[arg(long, default_value_t = mesa::defaults::EGAM, action = clap::ArgAction::Set,
           help_heading = TUNING)]
     pub egam: bool,
+    /// With --egam true: the rejection factor α on the areas' mean self distance (squared
+    /// Sampson); larger keeps more areas. In [1, 1000].
+    #[arg(long, default_value_t = mesa::defaults::EGAM_ALPHA,
+          value_parser = parse_egam_alpha, help_heading = TUNING)]
+    pub egam_alpha: f64,
+}
+
+/// `--egam-alpha`: a finite number in [1, 1000].
+fn parse_egam_alpha(s: &str) -> Result<f64, String> {
+    crate::cmd_crop::finite_in(s, 1.0, 1000.0)
+        .map(f64::from)
+        .map_err(|_| format!("--egam-alpha {s}: must lie in [1, 1000]"))
 }
 
 /// `--gate-coverage`: a finite number in [0, 1].
@@ -274,6 +286,7 @@ impl MatchOptions {
                 top_k: self.top_k,
                 global_collect: self.global_collect,
                 egam: self.egam,
+                egam_alpha: self.egam_alpha,
                 wide_global_collect: self.wide_global_collect,
             }),
         })

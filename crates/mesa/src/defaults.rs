@@ -34,6 +34,9 @@ pub const GLOBAL_COLLECT_BELOW: f32 = mesa_a2pm::GLOBAL_COLLECT_BELOW;
 /// otherwise.
 pub const EGAM: bool = false;
 
+/// EGAM's rejection factor α: the reference's 3.5.
+pub const EGAM_ALPHA: f64 = mesa_a2pm::egam::DEFAULT_ALPHA;
+
 /// Resolution policy (`docs/a2pm.md`, "Resolution policy"), part 1: the frame areas are found in
 /// (Area Graph, similarity, graph cut). SAM sees the original image (its own 1024 resize); the
 /// A2PM crops are cut from the original image; correspondences are in each image's own frame.

@@ -242,6 +242,8 @@ pub struct PointOptions {
     /// EGAM (`mesa_a2pm::egam`): reject area matches whose epipolar geometry disagrees with the
     /// other areas', and collect the whole-image matches that agree with the kept ones.
     pub egam: bool,
+    /// EGAM's rejection factor α (`mesa_a2pm::EgamConfig::alpha`).
+    pub egam_alpha: f64,
     /// `auto`: the global-collection threshold of pairs that its second (wide-baseline) attempt
     /// answers, in place of `global_collect` (default 1: always match the whole images too).
     pub wide_global_collect: f32,
@@ -261,6 +263,7 @@ impl Default for PointOptions {
             top_k: crate::defaults::POINT_TOP_K,
             global_collect: crate::defaults::GLOBAL_COLLECT_BELOW,
             egam: crate::defaults::EGAM,
+            egam_alpha: crate::defaults::EGAM_ALPHA,
             wide_global_collect: crate::defaults::WIDE_GLOBAL_COLLECT,
         }
     }

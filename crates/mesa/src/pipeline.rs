@@ -281,7 +281,10 @@ impl Pipeline {
                 let started = Instant::now();
                 let config = A2pmConfig {
                     global_collect_below: options.global_collect_for(answered_by_wide_attempt),
-                    egam: options.egam.then(Default::default),
+                    egam: options.egam.then(|| mesa_a2pm::EgamConfig {
+                        alpha: options.egam_alpha,
+                        ..Default::default()
+                    }),
                     ..A2pmConfig::default()
                 };
                 let mut matcher = matcher.try_borrow_mut().map_err(|_| MesaError::Busy)?;
