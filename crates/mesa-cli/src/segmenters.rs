@@ -14,7 +14,12 @@ pub struct SegmenterArgs {
     /// no weights; the default otherwise). Ignored for images whose masks are given.
     #[arg(long, value_enum)]
     pub segmenter: Option<SegmenterKind>,
-    /// SAM: prompt points per side of the grid (SAM's default 32; 16 is about 4× faster).
+    /// SAM: `fast` (a coarse grid, then prompts where no mask covers the image yet; the
+    /// default) or `exact` (SAM's full grid of --sam-points-per-side², the reference's masks,
+    /// about 6× slower).
+    #[arg(long, default_value_t = mesa::defaults::SAM_MODE)]
+    pub sam_mode: mesa_sam::SamMode,
+    /// SAM, exact mode: prompt points per side of the grid (SAM's default 32).
     #[arg(long, default_value_t = mesa::defaults::SAM_POINTS_PER_SIDE,
           value_parser = clap::value_parser!(u32).range(1..=128))]
     pub sam_points_per_side: u32,
@@ -31,6 +36,7 @@ impl SegmenterArgs {
         SegmenterOptions {
             kind: self.segmenter,
             sam_points_per_side: self.sam_points_per_side,
+            sam_mode: self.sam_mode,
             sam_weights: self.sam_weights.clone(),
         }
     }

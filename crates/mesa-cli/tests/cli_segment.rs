@@ -115,6 +115,8 @@ fn sam_segments_a_drawn_image_and_names_missing_weights() {
         &img,
         Path::new("--segmenter"),
         Path::new("sam"),
+        Path::new("--sam-mode"),
+        Path::new("exact"),
         Path::new("--sam-points-per-side"),
         Path::new("4"),
         Path::new("--out"),

@@ -17,8 +17,14 @@ pub const PRESET: &str = "indoor";
 /// The learned-similarity model folder, below each search root (`mesa_core::weights`).
 pub const MODEL_DIR: &str = mesa_core::DEFAULT_SIMILARITY_MODEL_DIR;
 
-/// SAM's prompt grid: points per side (SAM's own default; 16 is about 4× faster).
+/// SAM's prompt grid of the exact mode: points per side (SAM's own default).
 pub const SAM_POINTS_PER_SIDE: u32 = 32;
+
+/// SAM's automatic mode: `fast` (a 4×4 grid, then up to 96 prompts where no kept mask covers
+/// the image; 5–7 s against 38 s per image on 2 cores, 88 % of the exact mode's masks ≥ 1 % of
+/// the image at IoU ≥ 0.8; docs/sam.md).
+#[cfg(feature = "models")]
+pub const SAM_MODE: mesa_sam::SamMode = mesa_sam::SamMode::Fast;
 
 /// Keypoints per crop of the A2PM point matcher (XFeat-based matchers).
 pub const POINT_TOP_K: usize = 2048;

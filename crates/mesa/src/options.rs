@@ -90,8 +90,11 @@ impl DeviceKind {
 pub struct SegmenterOptions {
     /// `None`: SAM when its weights are installed, else the built-in segmenter.
     pub kind: Option<SegmenterKind>,
-    /// SAM: prompt points per side of the grid (SAM's default 32; 16 is about 4× faster).
+    /// SAM: prompt points per side of the grid of the exact mode (SAM's default 32).
     pub sam_points_per_side: u32,
+    /// SAM: `fast` (coarse grid, then prompts where no kept mask covers the image; the default)
+    /// or `exact` (SAM's full grid, the reference's masks); `docs/sam.md`.
+    pub sam_mode: mesa_sam::SamMode,
     /// SAM weights file (`None`: looked up as `weights/mobile_sam.safetensors`).
     pub sam_weights: Option<PathBuf>,
 }
@@ -101,6 +104,7 @@ impl Default for SegmenterOptions {
         Self {
             kind: None,
             sam_points_per_side: crate::defaults::SAM_POINTS_PER_SIDE,
+            sam_mode: crate::defaults::SAM_MODE,
             sam_weights: None,
         }
     }
@@ -130,7 +134,7 @@ impl SegmenterOptions {
             SegmenterKind::Sam => {
                 let options = mesa_sam::AmgOptions {
                     points_per_side: self.sam_points_per_side as usize,
-                    ..mesa_sam::AmgOptions::default()
+                    ..mesa_sam::AmgOptions::for_mode(self.sam_mode)
                 };
                 Box::new(mesa_sam::SamSegmenter::load(
                     self.sam_weights.as_deref(),
@@ -148,9 +152,11 @@ impl SegmenterOptions {
             SegmenterKind::Builtin => {
                 format!("builtin-{}x{}", graph_frame.width, graph_frame.height)
             }
+            // `orig`: SAM sees the original image (masks made from a downsized copy, by earlier
+            // versions, had no such part and are not reused).
             SegmenterKind::Sam => format!(
-                "sam{}-{}x{}",
-                self.sam_points_per_side, graph_frame.width, graph_frame.height
+                "sam-{}{}-orig-{}x{}",
+                self.sam_mode, self.sam_points_per_side, graph_frame.width, graph_frame.height
             ),
         }
     }

@@ -56,6 +56,7 @@ struct PipelineKey {
     /// The segmenter actually used (`--segmenter` or the installed default).
     segmenter: String,
     sam_points_per_side: u32,
+    sam_mode: String,
     sam_weights: Option<String>,
     points: Option<PointsKey>,
 }
@@ -127,6 +128,7 @@ impl ResultOptions {
             wide_directions,
             segmenter: value_name(&segmenter.kind()),
             sam_points_per_side: segmenter.sam_points_per_side,
+            sam_mode: segmenter.sam_mode.to_string(),
             sam_weights: segmenter
                 .sam_weights
                 .as_ref()
