@@ -86,6 +86,9 @@ pub struct Args {
     /// Skip the point half (plain XFeat vs MESA+XFeat: MMA, pose AUC).
     #[arg(long)]
     pub no_points: bool,
+    /// Skip the plain full-image matchers of the point half (ablations of MESA alone).
+    #[arg(long)]
+    pub no_plain: bool,
     /// Segmenter of `mesa batch` for images without masks (`sam` or `builtin`; default: as
     /// `mesa`, SAM when its weights are installed).
     #[arg(long)]
@@ -363,7 +366,7 @@ fn evaluate_set(
         for line in mesa_runs.iter().filter_map(|r| r.egam_line()) {
             let _ = writeln!(text, "{line}");
         }
-        let (t, pv) = points::compare(mesa, items, out, &mesa_runs)?;
+        let (t, pv) = points::compare(mesa, items, out, &mesa_runs, !args.no_plain)?;
         text.push_str(&t);
         v["points"] = pv;
     }

@@ -126,16 +126,17 @@ const PLAIN_MATCHERS: [(&str, &str); 3] = [
     ("ALIKED+LightGlue (full image)", "aliked-lightglue"),
 ];
 
-/// The point half of a set: every [`PLAIN_MATCHERS`] run on `items` (outputs under `out`)
-/// against the points of MESA's `runs`, as the side-by-side table and its JSON.
+/// The point half of a set: every [`PLAIN_MATCHERS`] run on `items` (outputs under `out`;
+/// unless `!plain`) against the points of MESA's `runs`, as the side-by-side table and its JSON.
 pub(super) fn compare(
     mesa: &Path,
     items: &[EvalItem],
     out: &Path,
     runs: &[&Run],
+    plain: bool,
 ) -> Result<(String, Value)> {
     let mut methods = Vec::new();
-    for (name, matcher) in PLAIN_MATCHERS {
+    for (name, matcher) in PLAIN_MATCHERS.into_iter().filter(|_| plain) {
         methods.push((name.to_string(), run_plain(mesa, items, out, matcher)?));
     }
     for r in runs {
