@@ -36,8 +36,10 @@ pub const EVIDENCE_TOP_K: u32 = 2048;
 /// than this share of either image (`docs/a2pm.md`, "Global match collection").
 pub const GLOBAL_COLLECT_BELOW: f32 = mesa_a2pm::GLOBAL_COLLECT_BELOW;
 
-/// A2PM: EGAM, geometric area matching (`docs/a2pm.md`, "EGAM"): off until the ablation says
-/// otherwise.
+/// A2PM: EGAM, geometric area matching (`docs/a2pm.md`, "EGAM"): off. By the LoFTR RANSAC pose
+/// it loses AUC@5 on synthetic-wide (37.1 → 33.7) and AUC@20 on scannet-wide (19.4 → 12.5);
+/// with a MAGSAC-class final estimator it is the best on synthetic-wide
+/// (docs/results/2026-12-24-a2pm-protocol-egam.md).
 pub const EGAM: bool = false;
 
 /// EGAM's rejection factor α: the reference's 3.5.
