@@ -32,6 +32,7 @@ fn bench(c: &mut Criterion) {
                 std::hint::black_box(&refs),
                 &global,
                 1.0,
+                true,
                 &EgamConfig::default(),
             )
         })

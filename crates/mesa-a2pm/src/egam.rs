@@ -25,7 +25,8 @@
 //!    join the kept areas' inliers. (The authors' bound, 2 × the mean squared distance of the
 //!    fit's inliers, kept 12 of 217 whole-image matches on a wide ScanNet pair.)
 //!
-//! Without any judged area nothing is judged: every match passes.
+//! Without any judged area nothing is judged: every area match passes, and the whole-image
+//! matches join when the caller would have collected them without EGAM.
 
 use mesa_core::Correspondence;
 use serde::{Deserialize, Serialize};
@@ -38,7 +39,8 @@ use crate::geometric::{ransac_fundamental, sampson_px, Mat3};
 pub struct EgamConfig {
     /// Rejection factor α on the mean self distance (the reference: 3.5).
     pub alpha: f64,
-    /// An area with fewer matches (or fewer RANSAC inliers) than this is unjudged and dropped.
+    /// An area needs this many matches (and RANSAC inliers) for an F of its own; sparser areas
+    /// are judged by the reference geometry alone.
     pub min_area_matches: usize,
     /// RANSAC threshold on the Sampson distance in pixels of a 640×480 image (the reference's
     /// F fit: 1 px in its 640×480 evaluation frame); scaled by the images' size
@@ -78,7 +80,8 @@ pub enum AreaVerdict {
     Kept,
     /// Inconsistent: a wrong area match, its matches dropped.
     Rejected,
-    /// Too few matches or inliers to fit a geometry: its matches dropped.
+    /// Not judged: no area had enough matches for a geometry (every match then passes), or the
+    /// area has no finite match.
     Unjudged,
 }
 
@@ -163,11 +166,14 @@ fn fit_area(matches: &[Correspondence], threshold_px: f64, config: &EgamConfig) 
 
 /// EGAM over `areas` (each area's matches, image frames) and the whole-image matches `global`
 /// (see the module docs); `threshold_scale` multiplies the pixel thresholds (see
-/// [`threshold_scale`]; 1 for 640×480 images).
+/// [`threshold_scale`]; 1 for 640×480 images). When no area can be judged, the whole-image
+/// matches join unfiltered only if `collect_unjudged` (A2PM: the areas cover less than the
+/// global-collection threshold, as without EGAM).
 pub fn egam(
     areas: &[&[Correspondence]],
     global: &[Correspondence],
     threshold_scale: f64,
+    collect_unjudged: bool,
     config: &EgamConfig,
 ) -> EgamResult {
     let _span = tracing::info_span!("a2pm_egam", areas = areas.len()).entered();
@@ -179,17 +185,19 @@ pub fn egam(
     let judged: Vec<usize> = (0..fits.len()).filter(|&i| fits[i].is_some()).collect();
     let mut verdicts = vec![AreaVerdict::Unjudged; areas.len()];
     if judged.is_empty() {
-        // No area has enough matches for a geometry: nothing to judge by, everything passes.
+        // No area has enough matches for a geometry: nothing to judge by, everything passes
+        // (the whole-image matches only when `collect_unjudged`, as without EGAM).
+        let extra: &[Correspondence] = if collect_unjudged { global } else { &[] };
         let matches: Vec<Correspondence> = areas
             .iter()
             .flat_map(|a| a.iter().copied())
-            .chain(global.iter().copied())
+            .chain(extra.iter().copied())
             .collect();
         return EgamResult {
             verdicts,
             reference_area: None,
             mean_self_distance_px2: None,
-            collected: global.len(),
+            collected: extra.len(),
             matches,
         };
     }
@@ -347,7 +355,7 @@ mod tests {
         ]
         .concat();
         let areas: Vec<&[Correspondence]> = vec![&a, &w, &b, &few, &c];
-        let r = egam(&areas, &global, 1.0, &EgamConfig::default());
+        let r = egam(&areas, &global, 1.0, true, &EgamConfig::default());
         assert_eq!(
             r.verdicts,
             vec![
@@ -368,10 +376,14 @@ mod tests {
     fn without_judged_areas_every_match_passes() {
         let global = area_matches((0.0, 0.0, 5.0), 50, 0.3, 8);
         let few = area_matches((0.5, 0.5, 5.0), 5, 0.3, 9);
-        let r = egam(&[&few], &global, 1.0, &EgamConfig::default());
+        let r = egam(&[&few], &global, 1.0, true, &EgamConfig::default());
         assert_eq!(r.verdicts, vec![AreaVerdict::Unjudged]);
         assert_eq!(r.matches.len(), 55);
         assert_eq!(r.reference_area, None);
+        // Without the caller's say-so the unchecked whole-image matches stay out.
+        let r = egam(&[&few], &global, 1.0, false, &EgamConfig::default());
+        assert_eq!(r.matches.len(), 5);
+        assert_eq!(r.collected, 0);
     }
 
     #[test]
@@ -381,7 +393,7 @@ mod tests {
         let sparse_right = area_matches((0.0, 0.0, 4.0), 12, 0.3, 14);
         let sparse_wrong = wrong_area(12, 15);
         let areas: Vec<&[Correspondence]> = vec![&a, &sparse_right, &b, &sparse_wrong];
-        let r = egam(&areas, &[], 1.0, &EgamConfig::default());
+        let r = egam(&areas, &[], 1.0, true, &EgamConfig::default());
         use AreaVerdict::*;
         assert_eq!(r.verdicts, vec![Kept, Kept, Kept, Rejected]);
         // The sparse right area's matches are collected.
@@ -407,8 +419,8 @@ mod tests {
         a[3].x0 = f32::NAN;
         let b = area_matches((1.0, 0.5, 6.0), 80, 0.3, 11);
         let areas: Vec<&[Correspondence]> = vec![&a, &b];
-        let r1 = egam(&areas, &[], 1.0, &EgamConfig::default());
-        let r2 = egam(&areas, &[], 1.0, &EgamConfig::default());
+        let r1 = egam(&areas, &[], 1.0, true, &EgamConfig::default());
+        let r2 = egam(&areas, &[], 1.0, true, &EgamConfig::default());
         assert_eq!(r1.verdicts, vec![AreaVerdict::Kept, AreaVerdict::Kept]);
         assert!(r1.matches.iter().all(|m| m.x0.is_finite()));
         assert_eq!(r1.matches.len(), r2.matches.len());

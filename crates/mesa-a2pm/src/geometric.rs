@@ -271,11 +271,17 @@ mod tests {
             .collect();
         let mut areas = good.clone();
         areas.insert(1, &wrong);
-        let r = egam(&areas, &[], 1.0, &EgamConfig::default());
+        let r = egam(&areas, &[], 1.0, true, &EgamConfig::default());
         use AreaVerdict::*;
         assert_eq!(r.verdicts, vec![Kept, Rejected, Kept, Kept]);
         // Too few matches and no other area: nothing to judge by.
-        let r = egam(&[&set.matches[..10]], &[], 1.0, &EgamConfig::default());
+        let r = egam(
+            &[&set.matches[..10]],
+            &[],
+            1.0,
+            true,
+            &EgamConfig::default(),
+        );
         assert_eq!(r.verdicts, vec![Unjudged]);
         assert_eq!(r.matches.len(), 10);
     }

@@ -135,12 +135,13 @@ pub struct PointMatches {
     pub per_area: Vec<AreaPointMatches>,
     /// Share of image 0 and of image 1 covered by the matched area boxes ([`cover_ratio`]).
     pub cover: (f32, f32),
-    /// Whole-image matches added by global collection (image frames), when it ran.
+    /// Whole-image matches (image frames) when the whole images were matched; without EGAM all
+    /// of them join the merge, with EGAM the `collected` ones.
     pub global: Option<Vec<Correspondence>>,
     /// Area matches (indices into the input pairs) EGAM rejected as geometrically inconsistent.
     pub rejected_areas: Vec<usize>,
-    /// Area matches (indices into the input pairs) EGAM could not judge (too few matches or
-    /// inliers): their matches are dropped.
+    /// Area matches (indices into the input pairs) EGAM could not judge (no area had matches
+    /// enough for a geometry, or the area has none): their matches pass.
     pub unjudged_areas: Vec<usize>,
     /// Whole-image matches EGAM collected (0 without EGAM).
     pub collected: usize,
@@ -235,7 +236,13 @@ pub fn match_points_in_areas(
                 .map(|a| a.correspondences.as_slice())
                 .collect();
             let scale = egam::threshold_scale(image0.size(), image1.size());
-            let result = egam::egam(&areas, global.as_deref().unwrap_or(&[]), scale, egam_config);
+            let result = egam::egam(
+                &areas,
+                global.as_deref().unwrap_or(&[]),
+                scale,
+                cover.0.min(cover.1) < config.global_collect_below,
+                egam_config,
+            );
             for (a, verdict) in per_area.iter().zip(&result.verdicts) {
                 match verdict {
                     AreaVerdict::Rejected => rejected_areas.push(a.area_index),

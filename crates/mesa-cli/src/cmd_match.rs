@@ -210,9 +210,10 @@ pub struct MatchOptions {
 
 /// `--egam-alpha`: a finite number in [1, 1000].
 fn parse_egam_alpha(s: &str) -> Result<f64, String> {
-    crate::cmd_crop::finite_in(s, 1.0, 1000.0)
-        .map(f64::from)
-        .map_err(|_| format!("--egam-alpha {s}: must lie in [1, 1000]"))
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && (1.0..=1000.0).contains(&v) => Ok(v),
+        _ => Err(format!("--egam-alpha {s}: must lie in [1, 1000]")),
+    }
 }
 
 /// `--gate-coverage`: a finite number in [0, 1].

@@ -6,7 +6,7 @@
 //! * [`five_point`]: the Stewénius–Engels–Nistér 5-point essential-matrix solver.
 //! * [`pose`]: RANSAC essential matrix + `recoverPose` cheirality vote (LoFTR protocol) and the
 //!   pose error `max(angle R, angle t folded to ≤ 90°)`.
-//! * [`lo_msac`]: LO-MSAC essential matrix (EGAM's estimator, eval's second pose estimator).
+//! * [`lo_msac`]: LO-MSAC essential matrix (the evaluation's second pose estimator).
 //! * [`auc`]: SuperGlue's `pose_auc`.
 //! * [`gt`]: ground-truth geometry ([`GtGeometry`]: [`Homography`], [`DepthPose`]).
 //! * [`area`]: AOR (and the authors' `aor_ref`), AMP in both variants, AreaNum, ACR.

@@ -4,8 +4,8 @@
 //! RANSAC*, 2012): Levenberg–Marquardt refinements on the essential manifold over the weighted
 //! inliers of a shrinking threshold.
 //!
-//! It is the robust estimator of EGAM (`mesa-a2pm`) and the second pose estimator of
-//! `cargo xtask eval` beside the LoFTR-protocol RANSAC of [`crate::pose`]. Against OpenCV's
+//! It is the second pose estimator of `cargo xtask eval` beside the LoFTR-protocol RANSAC of
+//! [`crate::pose`]. Against OpenCV's
 //! `USAC_MAGSAC` it is checked on the pose fixture (`tests/opencv_parity.rs`).
 
 use mesa_geometry::Mat3;

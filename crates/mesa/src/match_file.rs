@@ -153,21 +153,29 @@ pub struct PointsInfo {
     pub cover0: f32,
     /// Share of image 1 covered by the matched area boxes.
     pub cover1: f32,
-    /// Whole-image matches added by global collection (0 when it did not run).
+    /// Whole-image matches found (0 when the whole images were not matched); with EGAM only
+    /// `collected_matches` of them joined.
     pub global_matches: usize,
     /// Matches found inside areas, before merging.
     pub area_matches: usize,
     /// Area matches EGAM rejected as geometrically inconsistent (indices into `matches`).
     pub rejected_areas: Vec<usize>,
-    /// Area matches EGAM could not judge, too few point matches (indices into `matches`).
-    #[serde(default)]
+    /// Area matches EGAM could not judge (no area had point matches enough for a geometry, or
+    /// the area has none; their matches passed), indices into `matches`. Written only when not
+    /// empty.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub unjudged_areas: Vec<usize>,
-    /// Whole-image matches EGAM collected (0 without EGAM).
-    #[serde(default)]
+    /// Whole-image matches EGAM collected (written only with EGAM, when not 0).
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub collected_matches: usize,
     /// Area matches not point-matched because a crop would be under 32 px on a side (indices
     /// into `matches`).
     pub skipped_areas: Vec<usize>,
+}
+
+/// Whether `n` is 0 (fields written only when set).
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Everything `mesa match` writes for one image pair (`"format": "mesa-matches/1"`).

@@ -139,11 +139,17 @@ fn egam_rejects_a_wrong_area_match_and_keeps_the_right_ones() {
         &config,
     )
     .unwrap();
-    let counts: Vec<usize> = points
-        .per_area
-        .iter()
-        .map(|a| a.correspondences.len())
-        .collect();
+    // The replay counts matcher calls: it lines up with the area indices only if no crop was
+    // skipped.
+    assert!(
+        points.skipped_areas.is_empty(),
+        "{:?}",
+        points.skipped_areas
+    );
+    let mut counts = vec![0usize; pairs.len()];
+    for a in &points.per_area {
+        counts[a.area_index] = a.correspondences.len();
+    }
     eprintln!(
         "per-area matches {counts:?}, rejected {:?}, unjudged {:?}, collected {}",
         points.rejected_areas, points.unjudged_areas, points.collected

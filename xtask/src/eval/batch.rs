@@ -152,8 +152,8 @@ pub(super) struct Run {
     /// Area matches per finished pair (with or without dense GT).
     pub match_counts: Vec<usize>,
     /// EGAM's verdicts on the area matches of pairs with dense GT: `[right, wrong]` (AOR ≥ 0.6
-    /// or not) × `[kept, rejected, unjudged]`.
-    pub egam_verdicts: [[usize; 3]; 2],
+    /// or not) × `[kept, rejected, unjudged (matches passed), skipped (crop too small)]`.
+    pub egam_verdicts: [[usize; 4]; 2],
 }
 
 impl Run {
@@ -164,9 +164,9 @@ impl Run {
             return None;
         }
         Some(format!(
-            "  EGAM ({}, {}): right areas (AOR ≥ 0.6) kept {} / rejected {} / unjudged {}; \
-             wrong areas kept {} / rejected {} / unjudged {}",
-            self.similarity, self.matcher, r[0], r[1], r[2], w[0], w[1], w[2]
+            "  EGAM ({}, {}): right areas (AOR ≥ 0.6) kept {} / rejected {} / unjudged {} / \
+             skipped {}; wrong areas kept {} / rejected {} / unjudged {} / skipped {}",
+            self.similarity, self.matcher, r[0], r[1], r[2], r[3], w[0], w[1], w[2], w[3]
         ))
     }
 }
@@ -228,7 +228,7 @@ pub(super) fn run_backend(
         timings: Default::default(),
         points: Vec::new(),
         match_counts: Vec::new(),
-        egam_verdicts: [[0; 3]; 2],
+        egam_verdicts: [[0; 4]; 2],
     };
     for (i, item) in items.iter().enumerate() {
         let path = pair_output_path(&out_dir, line_of(i));
@@ -247,6 +247,8 @@ pub(super) fn run_backend(
                         1
                     } else if points.unjudged_areas.contains(&i) {
                         2
+                    } else if points.skipped_areas.contains(&i) {
+                        3
                     } else {
                         0
                     };

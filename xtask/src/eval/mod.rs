@@ -118,7 +118,8 @@ pub struct Args {
     /// Ablation variants `NAME=ARGS` (repeatable): for every similarity and point matcher, one
     /// `mesa batch` run per variant with `ARGS` added (e.g. `--variant egam="--egam true"
     /// --variant no-collect="--global-collect 0"`), reported as `<similarity>@NAME`; the
-    /// plain matchers run once. Without any, one run with no extra arguments.
+    /// plain matchers run once. Without any, one run with no extra arguments. A variant's
+    /// arguments come after those given after `--` and cannot repeat a flag given there.
     #[arg(long = "variant", value_parser = batch::parse_variant)]
     pub variants: Vec<batch::Variant>,
     /// Extra arguments for `mesa batch` (after `--`).

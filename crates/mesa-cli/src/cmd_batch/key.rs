@@ -70,7 +70,7 @@ struct PointsKey {
     top_k: usize,
     global_collect: f32,
     egam: bool,
-    egam_alpha: f64,
+    egam_alpha: Option<f64>,
     wide_global_collect: f32,
 }
 
@@ -142,7 +142,7 @@ impl ResultOptions {
                 top_k: p.top_k,
                 global_collect: p.global_collect,
                 egam: p.egam,
-                egam_alpha: p.egam_alpha,
+                egam_alpha: p.egam.then_some(p.egam_alpha),
                 wide_global_collect: p.wide_global_collect,
             }),
         }))
