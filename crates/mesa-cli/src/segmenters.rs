@@ -14,9 +14,9 @@ pub struct SegmenterArgs {
     /// no weights; the default otherwise). Ignored for images whose masks are given.
     #[arg(long, value_enum)]
     pub segmenter: Option<SegmenterKind>,
-    /// SAM: `fast` (a coarse grid, then prompts where no mask covers the image yet; the
-    /// default) or `exact` (SAM's full grid of --sam-points-per-side², the reference's masks,
-    /// about 6× slower).
+    /// SAM: `exact` (SAM's full grid of --sam-points-per-side², the reference's masks; the
+    /// default) or `fast` (a coarse grid, then prompts where no mask covers the image yet;
+    /// about 6× faster, fewer areas matched).
     #[arg(long, default_value_t = mesa::defaults::SAM_MODE)]
     pub sam_mode: mesa_sam::SamMode,
     /// SAM, exact mode: prompt points per side of the grid (SAM's default 32).

@@ -20,11 +20,14 @@ pub const MODEL_DIR: &str = mesa_core::DEFAULT_SIMILARITY_MODEL_DIR;
 /// SAM's prompt grid of the exact mode: points per side (SAM's own default).
 pub const SAM_POINTS_PER_SIDE: u32 = 32;
 
-/// SAM's automatic mode: `fast` (a 4×4 grid, then up to 96 prompts where no kept mask covers
-/// the image; 5–7 s against 38 s per image on 2 cores, 88 % of the exact mode's masks ≥ 1 % of
-/// the image at IoU ≥ 0.8; docs/sam.md).
+/// SAM's automatic mode: `exact` (SAM's 32×32 grid). `fast` (a 4×4 grid, then up to 96 prompts
+/// where no kept mask covers the image) takes 5–7 s against 38 s per image on 2 cores and finds
+/// 88 % of the exact mode's masks ≥ 1 % of the image at IoU ≥ 0.8, but MESA matches worse with
+/// its masks: rgbd-kinect 2.0 against 2.9 areas per pair and AUC@5 57.2 against 61.8;
+/// scannet-wide (640×480) AUC@5/10/20 12.9 / 20.8 / 29.6 against 18.4 / 31.6 / 37.2
+/// (docs/sam.md, "Fast mode against exact").
 #[cfg(feature = "models")]
-pub const SAM_MODE: mesa_sam::SamMode = mesa_sam::SamMode::Fast;
+pub const SAM_MODE: mesa_sam::SamMode = mesa_sam::SamMode::Exact;
 
 /// Keypoints per crop of the A2PM point matcher (XFeat-based matchers).
 pub const POINT_TOP_K: usize = 2048;

@@ -92,8 +92,8 @@ pub struct SegmenterOptions {
     pub kind: Option<SegmenterKind>,
     /// SAM: prompt points per side of the grid of the exact mode (SAM's default 32).
     pub sam_points_per_side: u32,
-    /// SAM: `fast` (coarse grid, then prompts where no kept mask covers the image; the default)
-    /// or `exact` (SAM's full grid, the reference's masks); `docs/sam.md`.
+    /// SAM: `exact` (SAM's full grid, the reference's masks; the default) or `fast` (coarse
+    /// grid, then prompts where no kept mask covers the image); `docs/sam.md`.
     pub sam_mode: mesa_sam::SamMode,
     /// SAM weights file (`None`: looked up as `weights/mobile_sam.safetensors`).
     pub sam_weights: Option<PathBuf>,
