@@ -9,7 +9,7 @@
 //! `USAC_MAGSAC` it is checked on the pose fixture (`tests/opencv_parity.rs`).
 
 use mesa_geometry::Mat3;
-use rand::{Rng, SeedableRng};
+use rand::SeedableRng;
 
 use crate::five_point::{essential_five_point, NormalisedPair};
 use crate::pose::{sampson_sq, update_num_iters, EssentialRansac, PoseConfig};
@@ -303,16 +303,7 @@ pub fn find_essential_lo_msac(
     let mut iter = 0;
     while iter < niters {
         iter += 1;
-        let mut idx = [0usize; 5];
-        let mut k = 0;
-        while k < 5 {
-            let c = rng.random_range(0..n);
-            if !idx[..k].contains(&c) {
-                idx[k] = c;
-                k += 1;
-            }
-        }
-        let sample: [NormalisedPair; 5] = std::array::from_fn(|i| points[idx[i]]);
+        let sample = crate::pose::draw_five(&mut rng, points);
         for e in essential_five_point(&sample) {
             let cost = msac_cost(&e, points, thresh_sq);
             if best.as_ref().is_some_and(|(_, c)| cost >= *c) {
@@ -346,6 +337,7 @@ pub fn find_essential_lo_msac(
 mod tests {
     use super::*;
     use mesa_geometry::{RigidTransform, Vec3};
+    use rand::Rng;
 
     /// Noise-free correspondences of random points seen by two cameras, and the true E.
     fn scene(n: usize, seed: u64) -> (Vec<NormalisedPair>, Mat3) {

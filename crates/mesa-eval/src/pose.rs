@@ -166,6 +166,22 @@ pub(crate) fn update_num_iters(
     }
 }
 
+/// Five distinct correspondences of `points` (≥ 5) drawn uniformly: the minimal sample of both
+/// essential-matrix estimators.
+pub(crate) fn draw_five(rng: &mut impl Rng, points: &[NormalisedPair]) -> [NormalisedPair; 5] {
+    let n = points.len();
+    let mut idx = [0usize; 5];
+    let mut k = 0;
+    while k < 5 {
+        let c = rng.random_range(0..n);
+        if !idx[..k].contains(&c) {
+            idx[k] = c;
+            k += 1;
+        }
+    }
+    std::array::from_fn(|i| points[idx[i]])
+}
+
 /// Result of the RANSAC stage: the candidate essential matrices and the inlier mask.
 #[derive(Debug, Clone)]
 pub struct EssentialRansac {
@@ -215,16 +231,7 @@ pub fn find_essential_ransac(
     let mut iter = 0;
     while iter < niters {
         iter += 1;
-        let mut idx = [0usize; 5];
-        let mut k = 0;
-        while k < 5 {
-            let c = rng.random_range(0..n);
-            if !idx[..k].contains(&c) {
-                idx[k] = c;
-                k += 1;
-            }
-        }
-        let sample: [NormalisedPair; 5] = std::array::from_fn(|i| points[idx[i]]);
+        let sample = draw_five(&mut rng, points);
         for e in essential_five_point(&sample) {
             let good = count_inliers(&e, &mut mask);
             if good > best_count.max(4) {
