@@ -37,6 +37,19 @@ fn parse_fixture(text: &str) -> Vec<(String, f64, f64)> {
         .collect()
 }
 
+/// Standard error (percent) of the AUC@`t` difference of two estimators run on the same sets, from
+/// the paired per-run differences of the AUC integrand max(0, 1 − e/t) (AUC ≈ its mean).
+fn paired_auc_standard_error(ours: &[f64], theirs: &[f64], t: f64) -> f64 {
+    let d: Vec<f64> = ours
+        .iter()
+        .zip(theirs)
+        .map(|(a, b)| (1.0 - a / t).max(0.0) - (1.0 - b / t).max(0.0))
+        .collect();
+    let m = d.iter().sum::<f64>() / d.len() as f64;
+    let sd = (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
+    100.0 * sd / (d.len() as f64).sqrt()
+}
+
 #[test]
 fn auc_matches_opencv_statistically() {
     let cv = fixture();
@@ -75,14 +88,7 @@ fn auc_matches_opencv_statistically() {
     // (both ways); the AUC difference is judged against its standard error from the paired
     // per-run differences of the AUC integrand max(0, 1 − e/t) (AUC ≈ its mean).
     for (k, t) in [5.0, 10.0, 20.0].iter().enumerate() {
-        let d: Vec<f64> = ours
-            .iter()
-            .zip(&cv_errors)
-            .map(|(a, b)| (1.0 - a / t).max(0.0) - (1.0 - b / t).max(0.0))
-            .collect();
-        let m = d.iter().sum::<f64>() / d.len() as f64;
-        let sd = (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
-        let se_percent = 100.0 * sd / (d.len() as f64).sqrt();
+        let se_percent = paired_auc_standard_error(&ours, &cv_errors, *t);
         let diff = a[k] - b[k];
         eprintln!("AUC@{t}: ours − OpenCV = {diff:+.2} (standard error {se_percent:.2}; target |Δ| < 0.5)");
         assert!(
@@ -135,14 +141,7 @@ fn lo_msac_is_as_good_as_opencv_magsac() {
         a[0], a[1], a[2], b[0], b[1], b[2], c[0], c[1], c[2]
     );
     for (k, t) in [5.0, 10.0, 20.0].iter().enumerate() {
-        let d: Vec<f64> = ours
-            .iter()
-            .zip(&cv_errors)
-            .map(|(a, b)| (1.0 - a / t).max(0.0) - (1.0 - b / t).max(0.0))
-            .collect();
-        let m = d.iter().sum::<f64>() / d.len() as f64;
-        let sd = (d.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
-        let se_percent = 100.0 * sd / (d.len() as f64).sqrt();
+        let se_percent = paired_auc_standard_error(&ours, &cv_errors, *t);
         let diff = a[k] - b[k];
         eprintln!("AUC@{t}: LO-MSAC − MAGSAC++ = {diff:+.2} (standard error {se_percent:.2})");
         assert!(
