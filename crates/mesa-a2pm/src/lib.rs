@@ -200,32 +200,33 @@ pub fn match_points_in_areas(
         cover_ratio(&boxes0, image0.size(), COVER_CELL_PX),
         cover_ratio(&boxes1, image1.size(), COVER_CELL_PX),
     );
-    let global = if config.global_collect_below > 0.0
-        && (config.egam.is_some() || cover.0.min(cover.1) < config.global_collect_below)
-    {
-        let _span =
-            tracing::info_span!("a2pm_global", cover0 = cover.0, cover1 = cover.1).entered();
-        let whole = CropConfig {
-            mode: CropMode::Oar,
-            spread: 1.0,
-            crop_size,
-        };
-        let index = area_pairs_in_image.len();
-        let crop0 = plan_crop(image0.size().full_box(), image0.size(), &whole)
-            .ok_or_else(|| invalid(index, image0.size().full_box(), image0))?;
-        let crop1 = plan_crop(image1.size().full_box(), image1.size(), &whole)
-            .ok_or_else(|| invalid(index, image1.size().full_box(), image1))?;
-        if too_small(&crop0) || too_small(&crop1) {
-            tracing::info!(
-                "whole-image crop under {MIN_CROP_SIDE_PX} px on a side: no global collection"
-            );
-            None
+    // The areas cover too little of an image: without EGAM the whole images are matched then.
+    let areas_cover_little = cover.0.min(cover.1) < config.global_collect_below;
+    let global =
+        if config.global_collect_below > 0.0 && (config.egam.is_some() || areas_cover_little) {
+            let _span =
+                tracing::info_span!("a2pm_global", cover0 = cover.0, cover1 = cover.1).entered();
+            let whole = CropConfig {
+                mode: CropMode::Oar,
+                spread: 1.0,
+                crop_size,
+            };
+            let index = area_pairs_in_image.len();
+            let crop0 = plan_crop(image0.size().full_box(), image0.size(), &whole)
+                .ok_or_else(|| invalid(index, image0.size().full_box(), image0))?;
+            let crop1 = plan_crop(image1.size().full_box(), image1.size(), &whole)
+                .ok_or_else(|| invalid(index, image1.size().full_box(), image1))?;
+            if too_small(&crop0) || too_small(&crop1) {
+                tracing::info!(
+                    "whole-image crop under {MIN_CROP_SIDE_PX} px on a side: no global collection"
+                );
+                None
+            } else {
+                Some(match_crops(image0, image1, &crop0, &crop1, matcher, index)?)
+            }
         } else {
-            Some(match_crops(image0, image1, &crop0, &crop1, matcher, index)?)
-        }
-    } else {
-        None
-    };
+            None
+        };
     let mut rejected_areas = Vec::new();
     let mut unjudged_areas = Vec::new();
     let mut collected = 0;
@@ -240,7 +241,7 @@ pub fn match_points_in_areas(
                 &areas,
                 global.as_deref().unwrap_or(&[]),
                 scale,
-                cover.0.min(cover.1) < config.global_collect_below,
+                areas_cover_little,
                 egam_config,
             );
             for (a, verdict) in per_area.iter().zip(&result.verdicts) {
